@@ -119,7 +119,11 @@ class ExperimentConfig:
   splits: tuple[str, ...] = SPLITS
   """Test splits to dump and evaluate (subset of seen / similar / novel)."""
   frames: int = 0
-  """Dump and evaluate only frames 0..frames-1 of each test scene (0 = all 256)."""
+  """Dump and evaluate only ``frames`` frames of each test scene (0 = all 256): frames
+  ``0, S, ..., (frames - 1) * S`` for ``frame_stride`` S."""
+  frame_stride: int = 1
+  """Spacing of the ``frames`` subset (e.g. frames=16, frame_stride=16 spreads 16 frames
+  over all 256 camera poses; 1 = the first ``frames`` frames)."""
   candidates_like_train: bool = True
   """For sources gt / random, search the AVH grid the AVN is trained on (the train
   config's image size, V and A), so every candidate source works at one resolution."""
@@ -352,10 +356,12 @@ def plan_trial(trial: ResolvedTrial) -> TrialPlan:
   dataset = Stage("dataset", {"path": exp.dataset, "preset": exp.dataset_preset,
                               "seed": exp.dataset_seed, "set": list(exp.dataset_set)})
   noisy = None
+  # only in the spec when used, so stage keys of runs without it stay the same
+  stride = {"frame_stride": exp.frame_stride} if exp.frame_stride != 1 else {}
   if exp.test_depth_noise > 0:
     noisy = Stage("noisy", {"dataset": dataset.key, "camera": exp.test_camera,
                             "splits": sorted(exp.splits), "sigma": exp.test_depth_noise,
-                            "seed": exp.noise_seed, "frames": exp.frames})
+                            "seed": exp.noise_seed, "frames": exp.frames} | stride)
   tables: dict[str, Stage] = {}
 
   def tables_for(camera: str) -> Stage:
@@ -386,10 +392,10 @@ def plan_trial(trial: ResolvedTrial) -> TrialPlan:
   dump = Stage("dump", {
     "dataset": (noisy or dataset).key, "model": model, "source": exp.source,
     "camera": exp.test_camera, "splits": splits, "seed": exp.seed, "set": list(exp.dump_set),
-    "tables": test_tables, "frames": exp.frames, "like_train": like_train})
+    "tables": test_tables, "frames": exp.frames, "like_train": like_train} | stride)
   evaluation = Stage("evaluate", {
     "dataset": dataset.key, "dump": dump.key, "camera": exp.test_camera,
-    "splits": splits, "set": list(exp.evaluate_set), "frames": exp.frames})
+    "splits": splits, "set": list(exp.evaluate_set), "frames": exp.frames} | stride)
   return TrialPlan(trial, dataset, noisy, tables, train, dump, evaluation)
 
 
@@ -406,10 +412,11 @@ class StageRunner(Protocol):
 
   def dump(self, checkpoint: Path | None, dataset: Path, camera: str, splits: list[str], source: str,
            seed: int, overrides: list[str], out: Path, log: Path,
-           tables: Path | None = None, frames: int = 0, image_wh: str = "") -> dict: ...
+           tables: Path | None = None, frames: int = 0, image_wh: str = "",
+           frame_stride: int = 1) -> dict: ...
 
   def evaluate(self, dataset: Path, dump: Path, camera: str, splits: list[str], overrides: list[str],
-               out: Path, log: Path, frames: int = 0) -> dict:
+               out: Path, log: Path, frames: int = 0, frame_stride: int = 1) -> dict:
     """Returns ``{"per_split": {split: {"AP": ..., "AP0.8": ..., "AP0.4": ...}}, ...}``."""
 
 
@@ -501,7 +508,7 @@ class CLIStageRunner:
     return {"workdir": str(workdir)}
 
   def dump(self, checkpoint, dataset, camera, splits, source, seed, overrides, out, log,
-           tables=None, frames=0, image_wh=""):
+           tables=None, frames=0, image_wh="", frame_stride=1):
     cmd = ["dump", "--dataset", str(dataset), "--camera", camera,
            "--scenes", _scenes_arg(dataset, splits),
            "--out", str(out), "--source", source, "--seed", str(seed)]
@@ -511,13 +518,17 @@ class CLIStageRunner:
       cmd += ["--tables", str(tables)]
     if frames:
       cmd += ["--frames", str(frames)]
+    if frame_stride != 1:
+      cmd += ["--frame-stride", str(frame_stride)]
     if image_wh:
       cmd += ["--image-wh", image_wh]
     _run_logged(self._cmd(*cmd, *self._sets(overrides)), log, self.echo)
     return {"dump": str(out)}
 
-  def evaluate(self, dataset, dump, camera, splits, overrides, out, log, frames=0):
+  def evaluate(self, dataset, dump, camera, splits, overrides, out, log, frames=0,
+               frame_stride=1):
     extra = ["--frames", str(frames)] if frames else []
+    extra += ["--frame-stride", str(frame_stride)] if frame_stride != 1 else []
     _run_logged(self._cmd("evaluate", "--dataset", str(dataset), "--dump", str(dump),
                           "--camera", camera, "--scenes", _scenes_arg(dataset, splits),
                           "--out", str(out), *extra,
@@ -592,7 +603,8 @@ def _depth_factor(meta_path: Path) -> float:
 
 
 def add_depth_noise(dataset: Path, out: Path, camera: str, splits: Iterable[str], sigma: float,
-                    seed: int, progress: bool = True, frames: int = 0) -> dict:
+                    seed: int, progress: bool = True, frames: int = 0,
+                    frame_stride: int = 1) -> dict:
   """Write a copy of ``dataset`` at ``out`` whose test depth images carry Gaussian noise.
 
   Everything but ``scenes/scene_XXXX/<camera>/depth`` of the test scenes is a symlink to
@@ -600,12 +612,15 @@ def add_depth_noise(dataset: Path, out: Path, camera: str, splits: Iterable[str]
   (converted with the frame's ``factor_depth``, default 1000 = millimetres), rounded and
   clipped to [1, 65535]; invalid pixels stay 0. The noise of frame ``(scene, frame)`` is
   seeded by ``(seed, scene, frame)``, so it is identical for every trial. With ``frames``
-  > 0 only frames ``0..frames-1`` get noise; the others are links to the originals.
+  > 0 only the frames ``0, S, ..., (frames - 1) * S`` (S = ``frame_stride``) get noise;
+  the others are links to the originals.
   Returns counts.
   """
   import cv2  # noqa: PLC0415
   import numpy as np  # noqa: PLC0415
   from tqdm import tqdm  # noqa: PLC0415
+
+  from graspjax.data.graspnet import frame_subset  # noqa: PLC0415
 
   scene_ids = sorted({i for s in splits for i in _split_scene_ids(dataset, s)})
   if not scene_ids:
@@ -620,8 +635,10 @@ def add_depth_noise(dataset: Path, out: Path, camera: str, splits: Iterable[str]
   limit = frames
   frames = []
   for i, d in zip(scene_ids, depth_dirs):
-    for p in sorted(d.glob("*.png")):
-      if limit and int(p.stem) >= limit:
+    pngs = sorted(d.glob("*.png"))
+    keep = set(frame_subset([int(p.stem) for p in pngs], limit, frame_stride))
+    for p in pngs:
+      if int(p.stem) not in keep:
         target = out / "scenes" / f"scene_{i:04d}" / camera / "depth" / p.name
         target.parent.mkdir(parents=True, exist_ok=True)
         os.symlink(p.resolve(), target)
@@ -745,7 +762,8 @@ class Sweep:
       elif stage.kind == "noisy":
         src = self.dataset_path(self._stages[s["dataset"]])
         result = add_depth_noise(src, d / "dataset", s["camera"], s["splits"], s["sigma"],
-                                 s["seed"], progress=self.progress, frames=s.get("frames", 0))
+                                 s["seed"], progress=self.progress, frames=s.get("frames", 0),
+                                 frame_stride=s.get("frame_stride", 1))
       elif stage.kind == "tables":
         result = self.runner.tables(self.dataset_path(self._stages[s["dataset"]]), s["camera"],
                                     list(s["set"]), d / "tables", log)
@@ -767,6 +785,8 @@ class Sweep:
           kwargs["tables"] = self.stage_dir(self._stages[s["tables"]]) / "tables"
         if s.get("frames"):
           kwargs["frames"] = s["frames"]
+        if s.get("frame_stride", 1) != 1:
+          kwargs["frame_stride"] = s["frame_stride"]
         overrides = list(s["set"])
         if s.get("like_train"):
           image_wh, like = _train_resolution(s["like_train"]["config"], s["like_train"]["set"])
@@ -777,6 +797,8 @@ class Sweep:
                                   d / "dump", log, **kwargs)
       elif stage.kind == "evaluate":
         kwargs = {"frames": s["frames"]} if s.get("frames") else {}
+        if s.get("frame_stride", 1) != 1:
+          kwargs["frame_stride"] = s["frame_stride"]
         result = self.runner.evaluate(self.dataset_path(self._stages[s["dataset"]]),
                                       self.stage_dir(self._stages[s["dump"]]) / "dump",
                                       s["camera"], list(s["splits"]), list(s["set"]), d / "out", log,

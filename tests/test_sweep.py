@@ -393,3 +393,35 @@ def test_studies_sharing_a_stage_store_share_trainings(fake):
   kinds = [c["kind"] for c in _calls(fake["calls"])]
   assert kinds.count("train") == 1 and kinds.count("dataset") == 1
   assert not (fake["tmp"] / "c" / "stages").exists()
+
+
+def test_frame_stride_spreads_the_scored_frames_and_reaches_every_stage(tmp_path):
+  import dataclasses
+  from graspjax.data.graspnet import frame_subset
+  assert frame_subset(range(256), 4, 64) == [0, 64, 128, 192]
+  assert frame_subset(range(256), 3) == [0, 1, 2]
+  assert frame_subset([5, 0, 32], 0) == [0, 5, 32]
+  assert frame_subset(range(10), 4, 4) == [0, 4, 8]  # only frames that exist
+  with pytest.raises(ValueError, match="stride"):
+    frame_subset(range(4), 2, 0)
+  # the stride is in the dump / evaluate / noisy specs only when it is not 1 (stage keys of
+  # earlier runs stay valid) and reaches the CLI runner's commands
+  exp = S.ExperimentConfig(frames=4, test_depth_noise=0.01)
+  plain = S.plan_trial(S.ResolvedTrial("t", exp, (), ()))
+  strided = S.plan_trial(S.ResolvedTrial("t", dataclasses.replace(exp, frame_stride=64), (), ()))
+  for a, b in ((plain.dump, strided.dump), (plain.evaluation, strided.evaluation),
+               (plain.noisy, strided.noisy)):
+    assert "frame_stride" not in a.spec and b.spec["frame_stride"] == 64 and a.key != b.key
+  # add_depth_noise: only the strided subset gets noise, the rest are links
+  cv2 = pytest.importorskip("cv2")
+  src = tmp_path / "src"
+  d = src / "scenes" / "scene_0100" / "realsense" / "depth"
+  d.mkdir(parents=True)
+  for f in range(8):
+    cv2.imwrite(str(d / f"{f:04d}.png"), np.full((4, 4), 500, np.uint16))
+  (src / "models").mkdir()
+  info = S.add_depth_noise(src, tmp_path / "noisy", "realsense", ["seen"], 0.01, seed=0,
+                           progress=False, frames=2, frame_stride=4)
+  assert info["frames"] == 2
+  out = tmp_path / "noisy" / "scenes" / "scene_0100" / "realsense" / "depth"
+  assert sorted(p.name for p in out.iterdir() if not p.is_symlink()) == ["0000.png", "0004.png"]

@@ -41,7 +41,11 @@ def register(sub) -> None:
   p.add_argument("--checkpoint", default="", help="training workdir (source avn)")
   p.add_argument("--tables", default="", help="grasp tables folder (source gt; default DATASET/grasp_tables)")
   p.add_argument("--seed", type=int, default=0, help="seed of random candidates and tie breaks")
-  p.add_argument("--frames", type=int, default=0, help="only frames 0..N-1 of each scene (0: all)")
+  p.add_argument("--frames", type=int, default=0,
+                 help="only N frames of each scene: 0, S, ..., (N-1)*S for --frame-stride S (0: all)")
+  p.add_argument("--frame-stride", type=int, default=1,
+                 help="spacing S of the --frames subset (e.g. --frames 16 --frame-stride 16 spreads "
+                 "16 frames over all 256 camera poses; default 1)")
   p.add_argument("--image-wh", default="384,288",
                  help="network input W,H (sources gt/random; avn takes the checkpoint's)")
   p.add_argument("--batch-size", type=int, default=4, help="frames per detector call")
@@ -71,8 +75,12 @@ def run(args) -> int:
   from graspjax import detector, grasps as grasps_lib
   from graspjax.commands.evaluate import parse_scene_ids
   from graspjax.commands.predict import InputError, check_frame, network_frame, parse_wh
-  from graspjax.data.graspnet import DatasetError, GraspNetDataset
+  from graspjax.data.graspnet import DatasetError, GraspNetDataset, frame_subset
 
+  if args.frame_stride < 1:
+    print(f"graspjax dump: --frame-stride: expected >= 1, "
+          f"got {args.frame_stride}", file=sys.stderr)
+    return 2
   try:
     ds = GraspNetDataset(args.dataset, args.camera)
     scenes = (ds.scene_ids(args.split, missing="skip") if args.split
@@ -124,14 +132,12 @@ def run(args) -> int:
 
   todo = []
   for scene in scenes:
-    frames = ds.frame_ids(scene)
-    if args.frames:
-      frames = [f for f in frames if f < args.frames]
+    frames = frame_subset(ds.frame_ids(scene), args.frames, args.frame_stride)
     for frame in frames:
       path = grasps_lib.dump_path(out, scene, args.camera, frame)
       if args.overwrite or not path.is_file():
         todo.append((scene, frame, path))
-  total = sum(len([f for f in ds.frame_ids(s) if not args.frames or f < args.frames]) for s in scenes)
+  total = sum(len(frame_subset(ds.frame_ids(s), args.frames, args.frame_stride)) for s in scenes)
   print(f"{len(todo)} of {total} frames to dump ({total - len(todo)} already written) -> {out}")
 
   base_key = jax.random.key(args.seed)

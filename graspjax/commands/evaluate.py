@@ -17,7 +17,10 @@ def register(sub) -> None:
   which.add_argument("--split", help="test | test_seen | test_similar | test_novel | seen | ...")
   which.add_argument("--scenes", help="scene ids, e.g. '100,101' or '100-129'")
   p.add_argument("--frames", type=int, default=0,
-                 help="score frames 0..N-1 (default: every annotated frame, 256 in GraspNet)")
+                 help="score N frames per scene: 0, S, ..., (N-1)*S for --frame-stride S "
+                 "(default: every annotated frame, 256 in GraspNet)")
+  p.add_argument("--frame-stride", type=int, default=1,
+                 help="spacing S of the --frames subset (default 1: frames 0..N-1)")
   p.add_argument("--out", default="", help="folder for res.npy and the JSON summaries")
   p.add_argument("--missing-as-empty", action="store_true",
                  help="score missing dump files as empty images instead of failing")
@@ -52,6 +55,10 @@ def run(args) -> int:
   from graspjax.evaluation import evaluator as ev
   from graspjax.evaluation import report
 
+  if args.frame_stride < 1:
+    print(f"graspjax evaluate: --frame-stride: expected >= 1, "
+          f"got {args.frame_stride}", file=sys.stderr)
+    return 2
   try:
     cfg = config_lib.apply_overrides(ev.EvalConfig(), args.overrides)
     dataset = GraspNetDataset(args.dataset, args.camera)
@@ -60,7 +67,7 @@ def run(args) -> int:
     if not scenes:
       raise ev.EvaluationError(f"{args.dataset}: no scenes selected")
     if args.frames:
-      frames = list(range(args.frames))
+      frames = list(range(0, args.frames * args.frame_stride, args.frame_stride))
     else:
       ann = dataset.camera_dir(scenes[0]) / "annotations"
       frames = sorted(int(p.stem) for p in ann.glob("*.xml") if re.fullmatch(r"\d{4}", p.stem))

@@ -278,6 +278,22 @@ def _imread(path: Path, what: str) -> np.ndarray:
 # ---------------------------------------------------------------------------- dataset
 
 
+def frame_subset(frames, count: int = 0, stride: int = 1) -> list[int]:
+  """The frames ``0, stride, ..., (count - 1) * stride`` that ``frames`` holds (sorted).
+
+  ``count=0`` keeps every frame. ``stride > 1`` spreads a small scored subset over all
+  camera poses of a scene instead of the first ``count`` (neighbouring, similar) views.
+  """
+  if count < 0 or stride < 1:
+    raise ValueError(f"frame_subset: expected count >= 0 and stride >= 1, got count={count}, "
+                     f"stride={stride}")
+  frames = sorted(int(f) for f in frames)
+  if not count:
+    return frames
+  wanted = set(range(0, count * stride, stride))
+  return [f for f in frames if f in wanted]
+
+
 def split_scene_ids(root, split: str) -> list[int]:
   """Scene ids of ``split`` (also ``seen``/``similar``/``novel``) present under ``root``.
 
