@@ -47,8 +47,10 @@ class DemoConfig:
   seed: int = 0
   camera: str = "realsense"
   splits: tuple[str, ...] = ("seen", "similar", "novel")
-  frames: int = 32
-  """Test frames 0..frames-1 of each test scene are dumped and scored (0 = all 256)."""
+  frames: int = 16
+  """Test frames dumped and scored per test scene (0 = all 256): frames 0, S, ...,
+  (frames - 1) * S for ``frame_stride`` S, i.e. spread over the scene's camera poses."""
+  frame_stride: int = 16
   train_config: str = "experiments/configs/train_tiny.py"
   """Train config file (relative to the repository root)."""
   train_set: tuple[str, ...] = ()
@@ -75,6 +77,7 @@ def demo_study(cfg: DemoConfig) -> sweep_lib.StudyConfig:
     dataset_set=() if cfg.dataset else tuple(cfg.dataset_set),
     train_config=cfg.train_config, train_set=tuple(cfg.train_set), train_camera=cfg.camera,
     seed=cfg.seed, test_camera=cfg.camera, splits=tuple(cfg.splits), frames=cfg.frames,
+    frame_stride=cfg.frame_stride,
     dump_set=tuple(cfg.dump_set), evaluate_set=tuple(cfg.evaluate_set))
   return sweep_lib.StudyConfig(
     name="demo", base=base,
