@@ -73,7 +73,7 @@ class FakeRunner:
     return {"workdir": str(workdir)}
 
   def dump(self, checkpoint, dataset, camera, splits, source, seed, overrides, out, log, tables=None,
-           image_wh="", frames=0):
+           image_wh="", frames=0, frame_stride=1):
     import cv2
 
     assert (tables is not None) == (source == "gt")
@@ -93,7 +93,7 @@ class FakeRunner:
       np.save(o / "0000.npy", _grasps(rng, K, depth, 12).astype(np.float32))
     return {"dump": str(out)}
 
-  def evaluate(self, dataset, dump, camera, splits, overrides, out, log, frames=0):
+  def evaluate(self, dataset, dump, camera, splits, overrides, out, log, frames=0, frame_stride=1):
     self.calls.append("evaluate")
     n = sum(1 for _ in Path(dump).rglob("*.npy"))
     per_split = {s: {"AP": 10.0 * n + i, "AP0.8": 12.0 * n, "AP0.4": 3.0 * n}
