@@ -5,6 +5,7 @@ All trials share one trained model; only the dump stage's FAS config changes.
   graspjax sweep experiments/configs/study_ablation_fas.py:small
 """
 
+import dataclasses
 import importlib.util
 from pathlib import Path
 
@@ -29,7 +30,8 @@ def get_config(scale: str = "small") -> StudyConfig:
     name=f"ablation_fas_{scale}",
     description="FAS width/offset grids: the paper's 10 widths x 5 offsets, the released "
     "code's single 0.10 m width, a coarse grid, and no offset search.",
-    base=common.base(scale),
+    # the main study's RGB model (same train stage: trained once for both studies)
+    base=dataclasses.replace(common.base(scale), train_set=common.TRAIN_RGB),
     axes=(Axis("fas_grid", tuple(AxisValue(k, v) for k, v in GRIDS.items())),),
     tables=(TableSpec("AP by FAS grid", rows=("fas_grid",), cols=("split", "metric"),
                       metrics=("AP",)),),

@@ -47,6 +47,11 @@ def train_set(name: str, value) -> tuple[str, ...]:
   return tuple(f"train.{f}={text}" for f in fields)
 
 
+TRAIN_RGB = (f"{TRAIN['modality']}=rgb",)
+"""``ExperimentConfig.train_set`` of the main study's AVN(RGB) rows: a study whose base
+sets it shares that trained model through the stage store."""
+
+
 def base(scale: str) -> ExperimentConfig:
   """The base experiment of every study at ``scale`` (see the module docstring)."""
   if scale not in SCALES:
