@@ -19,7 +19,12 @@ A scene's ground-truth grasps live once, in the frame-0 camera frame, in a padde
    keep their grasps;
 4. picks the nearest AVN view by approach and the nearest angle by closing axis modulo
    pi (``geometry.nearest_view`` / ``geometry.nearest_angle``), class
-   ``c = view * A + angle``;
+   ``c = view * A + angle``. Tables built from grasp labels carry their orientation set
+   (every row is one of the label grid's 300 views x 12 angles turned by its object's
+   pose): steps 1 (rotation), 2 (approach test) and 4 run once per orientation
+   (``U <= objects x 3,600``) and are gathered per row, which makes the per-row work
+   O(1) in the number of views (same bits as the per-row path, which tables without
+   an orientation set take);
 5. projects the grasp point with ``K`` (the intrinsics of the image the network sees,
    after any crop/resize) to its cell (``geometry.project`` + ``geometry.pixel_to_cell``);
    points outside the image fall outside the grid and are dropped;
@@ -88,9 +93,13 @@ class LabelConfig:
       raise ValueError(f"LabelConfig.value: expected 'binary' or 'friction', got {self.value!r}")
 
 
+ORIENTATION_FIELDS = ("orientation", "orientation_approach", "orientation_closing")
+
+
 @functools.partial(
   jax.tree_util.register_dataclass,
-  data_fields=["point", "approach", "closing", "friction", "width", "depth", "object_index", "mask"],
+  data_fields=["point", "approach", "closing", "friction", "width", "depth", "object_index", "mask",
+               *ORIENTATION_FIELDS],
   meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
@@ -106,6 +115,20 @@ class GraspTable:
     depth: float32 ``(..., M)`` gripper depth, metres.
     object_index: int32 ``(..., M)`` index of the object in the scene's object list.
     mask: bool ``(..., M)`` True for real rows, False for padding.
+
+  Optional orientation set (all three or none; ``None`` for tables whose rows are not on
+  a shared set of rotations, e.g. random test tables). Tables built from grasp labels
+  (``graspjax.data.tables.expand_table``) have one: every row's rotation is one of the
+  label grid's 300 views x 12 angles turned by its object's pose, so the class of a row
+  in any image depends only on its (object, label view, label angle). The rasteriser
+  then classifies the ``U`` orientations once per image and gathers per row
+  (:func:`grasp_classes_and_cells`), bit for bit what the per-row path gives because
+  ``approach`` / ``closing`` are exactly these rows of the set:
+
+    orientation: int32 ``(..., M)`` row -> index into the set (``approach[i] ==
+      orientation_approach[orientation[i]]``, same for closing; padding rows: 0).
+    orientation_approach: float32 ``(..., U, 3)`` unit approach of each orientation.
+    orientation_closing: float32 ``(..., U, 3)`` unit closing axis of each orientation.
   """
 
   point: jax.Array
@@ -116,25 +139,57 @@ class GraspTable:
   depth: jax.Array
   object_index: jax.Array
   mask: jax.Array
+  orientation: jax.Array | None = None
+  orientation_approach: jax.Array | None = None
+  orientation_closing: jax.Array | None = None
 
   @property
   def size(self) -> int:
     return self.mask.shape[-1]
 
+  @property
+  def has_orientations(self) -> bool:
+    """True when the table carries an orientation set (the rasteriser's fast path)."""
+    present = [getattr(self, n) is not None for n in ORIENTATION_FIELDS]
+    if any(present) and not all(present):
+      raise ValueError(f"GraspTable: fields {ORIENTATION_FIELDS} must be all set or all None, got "
+                       f"{dict(zip(ORIENTATION_FIELDS, present))}")
+    return all(present)
+
+  @property
+  def num_orientations(self) -> int:
+    """``U``, the size of the orientation set (0 without one)."""
+    return self.orientation_approach.shape[-2] if self.has_orientations else 0
+
   @staticmethod
   def field_names() -> tuple[str, ...]:
+    """The per-row fields (leading axis ``M``), always present."""
     return ("point", "approach", "closing", "friction", "width", "depth", "object_index", "mask")
+
+  def present_field_names(self) -> tuple[str, ...]:
+    """:meth:`field_names` plus the orientation fields when the table has them."""
+    return self.field_names() + (ORIENTATION_FIELDS if self.has_orientations else ())
 
   def to_batch(self, prefix: str = "table_") -> dict:
     """Fields as a dict ``{prefix + name: array}`` (the input-pipeline batch layout)."""
-    return {prefix + n: getattr(self, n) for n in self.field_names()}
+    return {prefix + n: getattr(self, n) for n in self.present_field_names()}
 
   @classmethod
   def from_batch(cls, batch: dict, prefix: str = "table_") -> "GraspTable":
     missing = [prefix + n for n in cls.field_names() if prefix + n not in batch]
     if missing:
       raise KeyError(f"batch has no grasp-table fields {missing}; it has {sorted(batch)}")
-    return cls(**{n: batch[prefix + n] for n in cls.field_names()})
+    names = cls.field_names()
+    if any(prefix + n in batch for n in ORIENTATION_FIELDS):
+      names += ORIENTATION_FIELDS  # all three or a KeyError
+      missing = [prefix + n for n in ORIENTATION_FIELDS if prefix + n not in batch]
+      if missing:
+        raise KeyError(f"batch has some orientation fields but not {missing}; it has {sorted(batch)}")
+    return cls(**{n: batch[prefix + n] for n in names})
+
+  def without_orientations(self) -> "GraspTable":
+    """The same table without its orientation set (the rasteriser's per-row path)."""
+    return dataclasses.replace(self, **{n: None for n in ORIENTATION_FIELDS})
 
 
 def empty_table(size: int) -> GraspTable:
@@ -145,16 +200,37 @@ def empty_table(size: int) -> GraspTable:
                     np.zeros((size,), bool))
 
 
-def pad_table(table: GraspTable, size: int) -> GraspTable:
-  """Pad (numpy) a table's leading row axis to ``size`` rows; error if it holds more."""
+def pad_table(table: GraspTable, size: int, num_orientations: int | None = None) -> GraspTable:
+  """Pad (numpy) a table's rows to ``size`` and its orientation set to ``num_orientations``.
+
+  Padding rows are zeros (``mask`` False, ``orientation`` 0). A table with an orientation
+  set has it padded to ``num_orientations`` entries, or, when that is None, to the next
+  power of two (few distinct shapes, few compilations); padding entries are the unit
+  approach ``(0, 0, 1)`` and closing ``(0, 1, 0)`` and no row points at them. Errors if
+  the table holds more rows (or orientations) than asked for.
+  """
   n = table.mask.shape[0]
   if n > size:
     raise ValueError(f"pad_table: table has {n} rows, more than the static size {size}")
   out = {}
-  for name in GraspTable.field_names():
+  for name in table.present_field_names():
     a = np.asarray(getattr(table, name))
+    if name in ("orientation_approach", "orientation_closing"):
+      continue
     pad = [(0, size - n)] + [(0, 0)] * (a.ndim - 1)
     out[name] = np.pad(a, pad)
+  if table.has_orientations:
+    u = table.num_orientations
+    if num_orientations is None:
+      num_orientations = 1 << max(0, int(np.ceil(np.log2(max(u, 1)))))
+    if u > num_orientations:
+      raise ValueError(f"pad_table: table has {u} orientations, more than the static size {num_orientations}")
+    for name, fill in (("orientation_approach", (0.0, 0.0, 1.0)), ("orientation_closing", (0.0, 1.0, 0.0))):
+      a = np.asarray(getattr(table, name), np.float32)
+      out[name] = np.concatenate([a, np.tile(np.asarray(fill, np.float32), (num_orientations - u, 1))])
+  elif num_orientations:
+    raise ValueError(f"pad_table: num_orientations={num_orientations} asked for, but the table has no "
+                     "orientation set")
   return GraspTable(**out)
 
 
@@ -163,6 +239,31 @@ def label_value(friction, config: LabelConfig):
   if config.value == "binary":
     return jnp.ones_like(friction)
   return jnp.clip(1.1 - friction, 0.1, 1.0)
+
+
+def camera_classes(approach: jax.Array, closing: jax.Array, world_to_cam: jax.Array,
+                   config: LabelConfig) -> tuple[jax.Array, jax.Array]:
+  """AVN class of rotations given in the frame-0 camera, in the image's camera.
+
+  Args:
+    approach: ``(N, 3)`` approach vectors, frame-0 camera frame.
+    closing: ``(N, 3)`` closing axes, frame-0 camera frame.
+    world_to_cam: ``(4, 4)`` frame-0 camera -> image camera.
+    config: :class:`LabelConfig` (views, angles, ``min_approach_z``).
+
+  Returns: ``(faces_away bool (N,), cls int32 (N,))``: ``a_z > min_approach_z`` for the
+  unit approach in the image's camera, and ``view * A + angle`` of the nearest view (by
+  approach) and nearest angle (by closing axis, modulo pi).
+  """
+  rot = world_to_cam[:3, :3]
+  approach = approach.astype(jnp.float32) @ rot.T
+  closing = closing.astype(jnp.float32) @ rot.T
+  approach = approach / jnp.linalg.norm(approach, axis=-1, keepdims=True).clip(1e-12)
+  faces_away = approach[:, 2] > config.min_approach_z
+  approaches = jnp.asarray(geo.avn_approaches(config.num_views))
+  view = geo.nearest_view(approach, approaches)
+  angle = geo.nearest_angle(closing, jnp.take(approaches, view, axis=0), config.num_angles)
+  return faces_away, geo.encode_class(view, angle, config.num_angles)
 
 
 def grasp_classes_and_cells(
@@ -174,6 +275,12 @@ def grasp_classes_and_cells(
   depth: jax.Array | None = None,
 ):
   """Per grasp: keep flag, class, cell and value in the image of ``camera_pose`` / ``K``.
+
+  When the table has an orientation set (:attr:`GraspTable.has_orientations`, e.g. every
+  table built from grasp labels), the class and the faces-away flag are computed once
+  per orientation (``U`` of them) and gathered per row; otherwise per row. Both give the
+  same bits (the rows' axes are copies of the set's). The per-row work left is the
+  point transform, the projection, the visibility test and the gathers.
 
   Args:
     table: :class:`GraspTable` with ``M`` rows, frame-0 camera frame.
@@ -191,14 +298,17 @@ def grasp_classes_and_cells(
   gh, gw = config.grid
   world_to_cam = geo.invert_transform(jnp.asarray(camera_pose, jnp.float32))
   point = geo.transform_points(world_to_cam, table.point.astype(jnp.float32))
-  rot = world_to_cam[:3, :3]
-  approach = table.approach.astype(jnp.float32) @ rot.T
-  closing = table.closing.astype(jnp.float32) @ rot.T
-  approach = approach / jnp.linalg.norm(approach, axis=-1, keepdims=True).clip(1e-12)
+  if table.has_orientations:
+    away_u, cls_u = camera_classes(table.orientation_approach, table.orientation_closing, world_to_cam, config)
+    orientation = table.orientation.astype(jnp.int32)
+    faces_away = jnp.take(away_u, orientation, axis=0, mode="clip")
+    cls = jnp.take(cls_u, orientation, axis=0, mode="clip")
+  else:
+    faces_away, cls = camera_classes(table.approach, table.closing, world_to_cam, config)
   friction = table.friction.astype(jnp.float32)
 
   keep = table.mask & (friction > 0) & (friction <= config.friction_threshold)
-  keep &= approach[:, 2] > config.min_approach_z
+  keep &= faces_away
   keep &= point[:, 2] > 0
   safe_point = jnp.where(keep[:, None], point, jnp.asarray([0.0, 0.0, 1.0]))
   uv = geo.project(safe_point, K)
@@ -215,10 +325,6 @@ def grasp_classes_and_cells(
     hidden = (observed > 0) & (point[:, 2] > observed + config.visibility_tolerance)
     keep &= ~hidden
 
-  approaches = jnp.asarray(geo.avn_approaches(config.num_views))
-  view = geo.nearest_view(approach, approaches)
-  angle = geo.nearest_angle(closing, jnp.take(approaches, view, axis=0), config.num_angles)
-  cls = geo.encode_class(view, angle, config.num_angles)
   value = label_value(friction, config).astype(jnp.float32)
   return keep, cls, gy, gx, value
 
@@ -344,8 +450,9 @@ def rasterize_avh_numpy(table: GraspTable, camera_pose, K, image_size, config: L
                         depth=None) -> np.ndarray:
   """Host-side numpy twin of :func:`rasterize_avh` (same rules), float32 ``(G_H, G_W, V*A)``.
 
-  For the input pipeline when labels are rasterised on the host. Vectorised; float32
-  arithmetic like the jit kernel, so the two agree except for grasps within float
+  For the input pipeline when labels are rasterised on the host. Vectorised (classes
+  once per orientation when the table has an orientation set); float32 arithmetic like
+  the jit kernel, so the two agree except for grasps within float
   rounding of a class or cell boundary (the tests measure this).
   """
   h, w = image_size
@@ -360,11 +467,17 @@ def rasterize_avh_numpy(table: GraspTable, camera_pose, K, image_size, config: L
   idx = np.nonzero(keep)[0]
   p0 = np.asarray(table.point, np.float32)[idx]
   point = (p0 - t) @ rot_t
-  approach = np.asarray(table.approach, np.float32)[idx] @ rot_t
-  closing = np.asarray(table.closing, np.float32)[idx] @ rot_t
+  if table.has_orientations:  # classify the U orientations once, gather per row
+    approach = np.asarray(table.orientation_approach, np.float32) @ rot_t
+    closing = np.asarray(table.orientation_closing, np.float32) @ rot_t
+    orientation = np.asarray(table.orientation, np.int64)[idx]
+  else:
+    approach = np.asarray(table.approach, np.float32)[idx] @ rot_t
+    closing = np.asarray(table.closing, np.float32)[idx] @ rot_t
+    orientation = np.arange(idx.shape[0])
   approach = approach / np.maximum(np.linalg.norm(approach, axis=-1, keepdims=True), 1e-12)
-  ok = (approach[:, 2] > config.min_approach_z) & (point[:, 2] > 0)
-  idx, point, approach, closing = idx[ok], point[ok], approach[ok], closing[ok]
+  ok = (approach[orientation, 2] > config.min_approach_z) & (point[:, 2] > 0)
+  idx, point, orientation = idx[ok], point[ok], orientation[ok]
   K = np.asarray(K, np.float32)
   u = K[0, 0] * point[:, 0] / point[:, 2] + K[0, 2]
   v = K[1, 1] * point[:, 1] / point[:, 2] + K[1, 2]
@@ -379,8 +492,11 @@ def rasterize_avh_numpy(table: GraspTable, camera_pose, K, image_size, config: L
     row = np.clip(np.floor(v + 0.5), 0, h - 1).astype(np.int64)
     observed = depth[row, col]
     ok &= ~((observed > 0) & (point[:, 2] > observed + np.float32(config.visibility_tolerance)))
-  idx, gy, gx, approach, closing = idx[ok], gy[ok], gx[ok], approach[ok], closing[ok]
-  cls = _np_nearest_classes(approach, closing, config)
+  idx, gy, gx, orientation = idx[ok], gy[ok], gx[ok], orientation[ok]
+  if table.has_orientations:
+    cls = _np_nearest_classes(approach, closing, config)[orientation]
+  else:
+    cls = _np_nearest_classes(approach[orientation], closing[orientation], config)
   flat = (gy * gw + gx) * c + cls
   avh = np.zeros((gh * gw * c,), np.float32)
   if config.value == "binary":

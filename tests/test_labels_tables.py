@@ -229,3 +229,56 @@ outputs = {'array': np.asarray(gg.grasp_group_array, np.float64)}
   ours = np.asarray(L.rasterize_avh(table, ds.camera_poses(scene)[frame], K, (h, w), config))
   assert theirs.sum() > 10
   np.testing.assert_array_equal(ours, theirs)
+
+
+def test_orientation_set_fast_path_equals_per_row_path_twin_and_loop_oracle():
+  """Tables from labels carry their orientation set; classifying each orientation once and
+  gathering per row gives the per-row path's labels bit for bit (visibility, friction
+  grading, a cropped K), and both equal the loop oracle and the numpy twin."""
+  from test_labels import random_depth
+
+  rng = np.random.default_rng(5)
+  ids, poses, labels, collisions, cams = make_scene(rng)
+  arrays = T.build_table_arrays(ids, poses, labels, collisions, T.TableConfig(friction_threshold=0.6))
+  table = T.expand_table(arrays)
+  key, obj = T.orientation_keys(arrays)
+  n = len(table.mask)
+  assert table.has_orientations and table.num_orientations == len(np.unique(key))
+  assert table.num_orientations < n <= T.max_orientations(arrays) * 4  # rows share orientations
+  # every row's axes are exactly its orientation's; rows with one key share one orientation
+  np.testing.assert_array_equal(table.approach, table.orientation_approach[table.orientation])
+  np.testing.assert_array_equal(table.closing, table.orientation_closing[table.orientation])
+  assert len(np.unique(table.orientation)) == table.num_orientations
+  np.testing.assert_array_equal(np.unique(np.stack([key, table.orientation], 1), axis=0)[:, 1],
+                                np.arange(table.num_orientations))
+  plain = T.expand_table(arrays, orientations=False)
+  assert not plain.has_orientations and "table_orientation" not in plain.to_batch()
+  np.testing.assert_array_equal(plain.approach, table.approach)
+
+  padded = L.pad_table(table, 1 << int(np.ceil(np.log2(n))))
+  u = padded.num_orientations
+  assert u & (u - 1) == 0 and u >= table.num_orientations
+  assert L.GraspTable.from_batch(padded.to_batch()).num_orientations == u
+  per_row = padded.without_orientations()
+  k_crop = np.asarray(geo.crop_resize_intrinsics(K, (10, 6, 72, 54), (96, 72)), np.float32)
+  depth = random_depth(rng, IMAGE_HW)
+  visible = dataclasses.replace(CONFIG, visibility=True, visibility_tolerance=0.01)
+  graded = dataclasses.replace(CONFIG, value="friction", friction_threshold=0.4, min_approach_z=0.2)
+  checks = 0
+  for config in (visible, graded):
+    d = depth if config.visibility else None
+    for cam, k in ((cams[FRAME], K), (cams[2], k_crop)):
+      fast = np.asarray(L.rasterize_avh(padded, cam, k, IMAGE_HW, config, d))
+      slow = np.asarray(L.rasterize_avh(per_row, cam, k, IMAGE_HW, config, d))
+      np.testing.assert_array_equal(fast, slow)
+      oracle = loop_avh(np.asarray(table.point), np.asarray(table.approach), np.asarray(table.closing),
+                        np.asarray(table.friction), cam, k, IMAGE_HW, config, d)
+      assert oracle.sum() > 20
+      np.testing.assert_array_equal(fast, oracle)
+      np.testing.assert_array_equal(L.rasterize_avh_numpy(padded, cam, k, IMAGE_HW, config, d), fast)
+      checks += 1
+  assert checks == 4
+  with pytest.raises(ValueError, match="orientations"):
+    L.pad_table(table, n, num_orientations=table.num_orientations - 1)
+  with pytest.raises(ValueError, match="no orientation set"):
+    L.pad_table(plain, n, num_orientations=8)

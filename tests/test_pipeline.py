@@ -119,6 +119,21 @@ def test_store_labels_equal_device_labels(mini_dataset):
                                 np.asarray(L.avh_from_batch(dev, LABELS)))
   with pytest.raises(ValueError, match="table store"):
     L.avh_from_batch(store_batch, LABELS)
+  # tiny tables: 'auto' ships no orientation sets; 'on' does, with the same labels
+  assert "table_orientation" not in dev and not store.has_orientations
+  on = dataclasses.replace(cfg, orientation_set="on")
+  dev_on = next(P.make_train_iterator(on, LABELS, mesh=None))
+  u = dev_on["table_orientation_approach"].shape[1]
+  assert u == P.resolve_max_orientations(on, [0, 1], dev_on["table_mask"].shape[1]) > 0
+  assert dev_on["table_orientation"].shape == dev_on["table_mask"].shape
+  store_on, _ = P.load_table_store(dataclasses.replace(on, labels="store"))
+  assert store_on.num_orientations == u
+  np.testing.assert_array_equal(np.asarray(fn(store_batch, store_on)),
+                                np.asarray(L.avh_from_batch(dev, LABELS)))
+  np.testing.assert_array_equal(np.asarray(L.avh_from_batch(dev_on, LABELS)),
+                                np.asarray(L.avh_from_batch(dev, LABELS)))
+  with pytest.raises(ValueError, match="orientation_set"):
+    P.resolve_max_orientations(dataclasses.replace(cfg, orientation_set="yes"), [0], 8)
 
 
 def test_iterator_state_resumes_exactly(mini_dataset):

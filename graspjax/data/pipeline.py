@@ -25,7 +25,10 @@ Batch contract (what the train step reads; keep it):
 * ``scene``, ``frame`` int32 ``(B,)``; ``valid`` bool ``(B,)`` (False for eval padding);
 * labels, one of: ``table_point/approach/closing`` float32 ``(B, M, 3)``,
   ``table_friction/width/depth`` float32 ``(B, M)``, ``table_object_index`` int32,
-  ``table_mask`` bool ``(B, M)`` (``labels='device'``, the default), or ``avh`` float32
+  ``table_mask`` bool ``(B, M)`` and, when the split uses orientation sets
+  (``PipelineConfig.orientation_set``), ``table_orientation`` int32 ``(B, M)`` and
+  ``table_orientation_approach/closing`` float32 ``(B, U, 3)``
+  (``labels='device'``, the default), or ``avh`` float32
   ``(B, G_H, G_W, V*A)`` (``labels='host'``), or ``table_index`` int32 ``(B,)``, the
   scene's slot in the device-resident table store (``labels='store'``, see
   :func:`load_table_store`). Use ``graspjax.labels.avh_from_batch(batch, config,
@@ -73,6 +76,12 @@ class PipelineConfig:
       ``avh``).
     max_grasps: static table size M (0: the largest table of the split, rounded up to a
       power of two).
+    orientation_set: whether tables carry their orientation set, which lets the
+      rasteriser classify each (object, label view, label angle) once per image and
+      gather per row instead of classifying every row (same labels bit for bit):
+      ``'on'``, ``'off'`` or ``'auto'`` (on when the split's bound on the set size,
+      :func:`resolve_max_orientations`, is at most a quarter of ``max_grasps``: large
+      tables such as GraspNet's 10 objects x 3,500 points x ~50 rows, not tiny ones).
     seed: pipeline seed (shuffle and per-record augmentation).
     num_workers: grain ``mp_prefetch`` worker processes (0: in the main process).
     read_threads: grain read threads per process.
@@ -89,6 +98,7 @@ class PipelineConfig:
   colour_jitter: float = 0.2
   labels: Literal["device", "host", "store"] = "device"
   max_grasps: int = 0
+  orientation_set: Literal["auto", "on", "off"] = "auto"
   seed: int = 0
   num_workers: int = 0
   read_threads: int = 2
@@ -162,13 +172,19 @@ class LoadFrame(grain.transforms.RandomMap):
     max_grasps: static table size.
     train: random crop + colour jitter when True; centred full crop otherwise.
     table_cache: how many scenes' tables to keep per worker.
+    store_slots: ``{scene: slot}`` of the table store (``labels='store'``).
+    max_orientations: static orientation-set size of the tables (see
+      :func:`resolve_max_orientations`); 0 ships tables without one (per-row
+      rasteriser path); None keeps each table's own set (padded to a power of two).
   """
 
   def __init__(self, config: PipelineConfig, label_config: LabelConfig, max_grasps: int,
-               train: bool, table_cache: int = 8, store_slots: dict | None = None):
+               train: bool, table_cache: int = 8, store_slots: dict | None = None,
+               max_orientations: int | None = None):
     self.config = config
     self.label_config = label_config
     self.max_grasps = max_grasps
+    self.max_orientations = max_orientations
     self.train = train
     self.table_cache = table_cache
     self.store_slots = store_slots or {}
@@ -195,8 +211,9 @@ class LoadFrame(grain.transforms.RandomMap):
     if scene not in self._tables:
       root = self.config.tables or str(Path(self.config.dataset) / "grasp_tables")
       with _cpu_context():
-        self._tables[scene] = tables.load_table(tables.table_path(root, scene, self.config.camera),
-                                                self.max_grasps)
+        self._tables[scene] = tables.load_table(
+          tables.table_path(root, scene, self.config.camera), self.max_grasps,
+          num_orientations=self.max_orientations or None, orientations=self.max_orientations != 0)
       while len(self._tables) > self.table_cache:
         self._tables.popitem(last=False)
     return self._tables[scene]
@@ -264,22 +281,48 @@ def _scenes_and_frames(config: PipelineConfig, split: str):
   return scenes, pairs
 
 
-def resolve_max_grasps(config: PipelineConfig, scenes) -> int:
-  """``config.max_grasps`` or the largest table of ``scenes`` rounded up to a power of two."""
-  if config.max_grasps:
-    return config.max_grasps
+def _table_stats(config: PipelineConfig, scenes) -> list[tuple[int, int]]:
+  """``(rows, orientation-set bound)`` of each scene's table (reads only small fields)."""
   from graspjax.data import tables
 
   root = config.tables or str(Path(config.dataset) / "grasp_tables")
-  largest = 1
+  stats = []
   for s in scenes:
     path = tables.table_path(root, s, config.camera)
     if not path.is_file():
       raise FileNotFoundError(f"grasp table {path} does not exist: run `graspjax labels build "
                               f"--dataset {config.dataset} --camera {config.camera}`")
     with np.load(path) as f:
-      largest = max(largest, int(f["point_index"].shape[0]))
+      small = {k: f[k] for k in ("point_index", "object_ids", "angle_values")}
+    stats.append((int(small["point_index"].shape[0]), tables.max_orientations(small)))
+  return stats
+
+
+def resolve_max_grasps(config: PipelineConfig, scenes) -> int:
+  """``config.max_grasps`` or the largest table of ``scenes`` rounded up to a power of two."""
+  if config.max_grasps:
+    return config.max_grasps
+  largest = max([1] + [rows for rows, _ in _table_stats(config, scenes)])
   return 1 << math.ceil(math.log2(largest))
+
+
+def resolve_max_orientations(config: PipelineConfig, scenes, max_grasps: int) -> int:
+  """Static orientation-set size for the tables of ``scenes``, or 0 for none.
+
+  The bound is the largest ``min(rows, objects x 300 x label angles)`` of the split
+  (``tables.max_orientations``). ``config.orientation_set``: ``'off'`` -> 0, ``'on'`` ->
+  the bound, ``'auto'`` -> the bound when it is at most ``max_grasps / 4`` (classifying
+  the set once per image then costs well under classifying every row), else 0.
+  """
+  if config.orientation_set not in ("auto", "on", "off"):
+    raise ValueError(f"PipelineConfig.orientation_set: expected 'auto', 'on' or 'off', got "
+                     f"{config.orientation_set!r}")
+  if config.orientation_set == "off":
+    return 0
+  bound = max([1] + [b for _, b in _table_stats(config, scenes)])
+  if config.orientation_set == "auto" and 4 * bound > max_grasps:
+    return 0
+  return bound
 
 
 class DeviceIterator:
@@ -335,6 +378,7 @@ def _build(config: PipelineConfig, label_config: LabelConfig, split: str, train:
   local_batch = config.batch_size // pc
   scenes, pairs = _scenes_and_frames(config, split)
   max_grasps = resolve_max_grasps(config, scenes)
+  max_orientations = resolve_max_orientations(config, scenes, max_grasps)
   valid = None
   if not train:  # pad to whole global batches; padding rows carry valid=False
     total = -(-len(pairs) // config.batch_size) * config.batch_size
@@ -345,8 +389,8 @@ def _build(config: PipelineConfig, label_config: LabelConfig, split: str, train:
   if train:
     ds = ds.shuffle(seed=config.seed).repeat(None)
   slots = {int(s): i for i, s in enumerate(sorted(scenes))}
-  ds = ds.random_map(LoadFrame(config, label_config, max_grasps, train, store_slots=slots),
-                     seed=config.seed)
+  ds = ds.random_map(LoadFrame(config, label_config, max_grasps, train, store_slots=slots,
+                               max_orientations=max_orientations), seed=config.seed)
   it = ds.to_iter_dataset(grain.ReadOptions(num_threads=config.read_threads, prefetch_buffer_size=2 * local_batch))
   it = it.batch(local_batch, drop_remainder=True)
   if config.num_workers > 0:
@@ -359,9 +403,10 @@ def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None
   """The grasp tables of a split's scenes stacked on the device: the ``labels='store'`` tables.
 
   Returns ``(store, slots)``: a :class:`graspjax.labels.GraspTable` with fields
-  ``(S, M, ...)`` (scenes in sorted order, ``M`` = :func:`resolve_max_grasps`), replicated
-  over ``mesh`` (or on the default device when None), and ``{scene: slot}``, the
-  ``table_index`` the pipeline writes. Memory: S x M x 56 bytes per device.
+  ``(S, M, ...)`` (scenes in sorted order, ``M`` = :func:`resolve_max_grasps`; with
+  ``(S, U, 3)`` orientation sets when :func:`resolve_max_orientations` gives ``U > 0``),
+  replicated over ``mesh`` (or on the default device when None), and ``{scene: slot}``,
+  the ``table_index`` the pipeline writes. Memory: S x (M x 60 + U x 24) bytes per device.
   """
   import jax
 
@@ -371,11 +416,14 @@ def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None
   scenes, _ = _scenes_and_frames(config, split or config.split)
   scenes = sorted(scenes)
   size = resolve_max_grasps(config, scenes)
+  num_orientations = resolve_max_orientations(config, scenes, size)
   root = config.tables or str(Path(config.dataset) / "grasp_tables")
   with _cpu_context():
-    loaded = [tables.load_table(tables.table_path(root, s, config.camera), size) for s in scenes]
+    loaded = [tables.load_table(tables.table_path(root, s, config.camera), size,
+                                num_orientations=num_orientations or None,
+                                orientations=num_orientations > 0) for s in scenes]
   host = GraspTable(**{n: np.stack([np.asarray(getattr(t, n)) for t in loaded])
-                       for n in GraspTable.field_names()})
+                       for n in loaded[0].present_field_names()})
   if mesh is None:
     store = jax.device_put(host)
   else:

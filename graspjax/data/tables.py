@@ -30,7 +30,9 @@ On-disk layout (npz, compressed, version 1):
 :func:`load_table` expands that to a :class:`graspjax.labels.GraspTable` in the frame-0
 camera frame (float32 points and unit approach / closing axes, computed with
 ``geometry.viewpoint_to_matrix`` exactly as graspnetAPI builds its rotations), padded to
-a static size.
+a static size, with its orientation set: the distinct (object, label view, label angle)
+of its rows, which lets the rasteriser classify each orientation once per image instead
+of each row (``labels.grasp_classes_and_cells``).
 """
 
 from __future__ import annotations
@@ -232,48 +234,96 @@ def read_table_arrays(path) -> dict:
   return data
 
 
-def expand_table(data: dict) -> GraspTable:
-  """Unpadded numpy :class:`GraspTable` (frame-0 camera frame) of a table dict."""
-  n = data["point_index"].shape[0]
+def orientation_keys(data: dict) -> tuple[np.ndarray, np.ndarray]:
+  """Each row's (object slot, label view, label angle) as one int64 key, and its object.
+
+  ``key = (object * 300 + view) * A + angle`` with ``A = len(data['angle_values'])``.
+  Returns ``(key (N,), object int32 (N,))``.
+  """
   pidx = data["point_index"].astype(np.int64)
   obj = (np.searchsorted(data["point_offsets"], pidx, side="right") - 1).astype(np.int32)
+  num_angles = max(int(data["angle_values"].shape[0]), 1)
+  key = (obj.astype(np.int64) * NUM_LABEL_VIEWS + data["view"].astype(np.int64)) * num_angles \
+      + data["angle"].astype(np.int64)
+  return key, obj
+
+
+def max_orientations(data: dict) -> int:
+  """An upper bound on a table's orientation set size, from its small fields only:
+  ``min(rows, objects x 300 x A)`` (at least 1)."""
+  rows = int(data["point_index"].shape[0])
+  grid = int(data["object_ids"].shape[0]) * NUM_LABEL_VIEWS * int(data["angle_values"].shape[0])
+  return max(1, min(rows, grid))
+
+
+def expand_table(data: dict, orientations: bool = True) -> GraspTable:
+  """Unpadded numpy :class:`GraspTable` (frame-0 camera frame) of a table dict.
+
+  With ``orientations`` (default) the table carries its orientation set: the ``U``
+  distinct (object, label view, label angle) of its rows, in key order
+  (:func:`orientation_keys`), as frame-0 unit approach / closing axes, and each row's
+  index into it. The rows' ``approach`` / ``closing`` are gathered from that set either
+  way (so they are the same bits with or without it); ``U >= 1`` (an empty table gets
+  one unused entry).
+  """
+  n = data["point_index"].shape[0]
+  pidx = data["point_index"].astype(np.int64)
+  key, obj = orientation_keys(data)
   poses = data["poses"].astype(np.float32)
   rot = poses[obj, :3, :3]
   trans = poses[obj, :3, 3]
   p_model = data["model_points"][pidx].astype(np.float32)
   point = np.einsum("nij,nj->ni", rot, p_model) + trans
-  views = geo.generate_views(NUM_LABEL_VIEWS)
-  approach_model = -views[data["view"].astype(np.int64)]
-  angle = data["angle_values"][data["angle"].astype(np.int64)] if n else np.zeros((0,), np.float32)
   if n:
-    r_model = np.asarray(geo.viewpoint_to_matrix(approach_model, angle))
-    r = np.einsum("nij,njk->nik", rot, r_model)
+    num_angles = int(data["angle_values"].shape[0])
+    unique, inverse = np.unique(key, return_inverse=True)
+    u_obj = unique // (NUM_LABEL_VIEWS * num_angles)
+    u_view = (unique // num_angles) % NUM_LABEL_VIEWS
+    u_angle = unique % num_angles
+    views = geo.generate_views(NUM_LABEL_VIEWS)
+    r_model = np.asarray(geo.viewpoint_to_matrix(-views[u_view], data["angle_values"][u_angle]))
+    r = np.einsum("nij,njk->nik", poses[u_obj, :3, :3], r_model).astype(np.float32)
+    u_approach, u_closing = r[:, :, 0], r[:, :, 1]
+    inverse = inverse.reshape(-1).astype(np.int32)
   else:
-    r = np.zeros((0, 3, 3), np.float32)
-  return GraspTable(
+    u_approach = np.asarray([[0.0, 0.0, 1.0]], np.float32)
+    u_closing = np.asarray([[0.0, 1.0, 0.0]], np.float32)
+    inverse = np.zeros((0,), np.int32)
+  table = GraspTable(
     point=point.astype(np.float32),
-    approach=r[:, :, 0].astype(np.float32),
-    closing=r[:, :, 1].astype(np.float32),
+    approach=np.ascontiguousarray(u_approach[inverse], np.float32),
+    closing=np.ascontiguousarray(u_closing[inverse], np.float32),
     friction=data["friction"].astype(np.float32),
     width=data["width"].astype(np.float32),
     depth=data["depth"].astype(np.float32),
     object_index=obj,
     mask=np.ones((n,), bool),
+    orientation=inverse,
+    orientation_approach=np.ascontiguousarray(u_approach, np.float32),
+    orientation_closing=np.ascontiguousarray(u_closing, np.float32),
   )
+  return table if orientations else table.without_orientations()
 
 
-def load_table(path, size: int | None = None) -> GraspTable:
+def load_table(path, size: int | None = None, num_orientations: int | None = None,
+               orientations: bool = True) -> GraspTable:
   """Load a table file as a numpy :class:`GraspTable`, padded to ``size`` rows (if given).
 
-  Raises :class:`TableError` naming the file when the table holds more than ``size``
-  rows (raise ``PipelineConfig.max_grasps`` or tighten the table's threshold).
+  ``orientations``: keep the orientation set (:func:`expand_table`; the rasteriser's
+  fast path); when ``size`` is given it is padded to ``num_orientations`` entries (None:
+  the next power of two, see ``labels.pad_table``). Raises :class:`TableError` naming
+  the file when the table holds more than ``size`` rows or ``num_orientations``
+  orientations (raise ``PipelineConfig.max_grasps`` or tighten the table's threshold).
   """
-  table = expand_table(read_table_arrays(path))
+  table = expand_table(read_table_arrays(path), orientations=orientations)
   if size is None:
     return table
   if table.mask.shape[0] > size:
     raise TableError(f"{path}: the table holds {table.mask.shape[0]} grasps, more than the static size {size}")
-  return pad_table(table, size)
+  if orientations and num_orientations is not None and table.num_orientations > num_orientations:
+    raise TableError(f"{path}: the table holds {table.num_orientations} distinct orientations, more than "
+                     f"the static size {num_orientations}")
+  return pad_table(table, size, num_orientations if orientations else None)
 
 
 def table_bytes_report(path, frames_per_scene: int = 256, dense_bytes_per_image: int = 2_488_320) -> dict:
