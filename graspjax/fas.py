@@ -39,8 +39,12 @@ projects into the convex hull of its projected corners). Each candidate reads a 
 when the rectangle does not fit (the candidate is too close to the camera for the
 window, or the box crosses the camera plane) the candidate is marked ``covered=False``
 and rejected. :func:`required_window` gives the window that covers every candidate
-beyond a given depth. Cost is ``O(candidates * window^2 * widths * deltas)``,
-independent of the image size.
+beyond a given depth. The image is back-projected once (:func:`point_image`) and
+each candidate slices its window from it, rotates it into the gripper frame and
+compacts the points inside the search volume into ``config.max_points`` rows
+(:func:`compact_search_volume`) before the ``(w, delta)`` grid is evaluated; cost is
+``O(candidates * (window^2 + max_points * (widths + deltas)))``, independent of the
+image size.
 
 Soft FAS (:func:`soft_fas`): every point-in-box test becomes a product of sigmoids of
 signed distances to the box faces (temperature ``tau``, metres); the collision and
@@ -300,12 +304,55 @@ def window_points(depth, K, v0, u0, window: int):
   return jnp.where(valid[:, None], pts, 0.0), valid
 
 
+def point_image(depth, K):
+  """The depth image's camera-frame points once per image, for the windows of all its
+  candidates: ``(channels (3, H, W), valid (H, W))``, m. Channel ``i`` is coordinate
+  ``i`` of :func:`graspjax.geometry.depth_to_points` (0 where invalid): bit-identical to
+  what :func:`window_points` computes per window."""
+  valid = (depth > 0) & jnp.isfinite(depth)
+  pts = jnp.where(valid[..., None], geometry.depth_to_points(depth, K), 0.0)
+  return jnp.moveaxis(pts, -1, 0), valid
+
+
+def window_gripper_frame(channels, valid, v0, u0, point, rotation, window: int):
+  """The window's points in the gripper frame at ``delta = 0``, ``R^T (q - p)``.
+
+  Args:
+    channels: ``(3, H, W)`` and valid ``(H, W)`` from :func:`point_image`.
+    v0, u0: int32 top-left of the window (:func:`window_origin`).
+    point: ``(3,)`` contact point ``p``; rotation ``(3, 3)``.
+    window: static window side.
+
+  Returns: ``(local (window^2, 3), valid (window^2,))``. The rotation is written as
+  broadcast multiply-adds: a ``K = 3`` dot is several times slower on CPU.
+  """
+  c = jax.lax.dynamic_slice(channels, (0, v0, u0), (3, window, window)).reshape(3, -1)
+  ok = jax.lax.dynamic_slice(valid, (v0, u0), (window, window)).reshape(-1)
+  d = [c[i] - point[i] for i in range(3)]
+  local = jnp.stack([d[0] * rotation[0, j] + d[1] * rotation[1, j] + d[2] * rotation[2, j]
+                     for j in range(3)], -1)
+  return local, ok
+
+
+def _cumsum_blocked(mask):
+  """Inclusive int32 prefix count of a bool ``(P,)`` as a two-level scan (row cumsums
+  of a ``(ceil(P / b), b)`` reshape, ``b = ceil(sqrt(P))``, plus row offsets): the same
+  integers as ``jnp.cumsum``, cheaper on CPU."""
+  n = mask.shape[0]
+  b = max(1, int(math.ceil(math.sqrt(n))))
+  rows = -(-n // b)
+  a = jnp.pad(mask.astype(jnp.int32), (0, rows * b - n)).reshape(rows, b)
+  row = jnp.cumsum(a, axis=1)
+  off = jnp.cumsum(row[:, -1]) - row[:, -1]
+  return (row + off[:, None]).reshape(-1)[:n]
+
+
 # --------------------------------------------------------------------- hard search
 
 
 def compact_search_volume(local, valid, config: FASConfig):
   """Move the points inside the search volume to the front of a ``config.max_points``
-  buffer (scatter with ``mode='drop'``).
+  buffer (prefix count, scatter of source indices with ``mode='drop'``, gather).
 
   Args:
     local: ``(P, 3)`` gripper-frame points at ``delta = 0``; valid ``(P,)``.
@@ -315,11 +362,20 @@ def compact_search_volume(local, valid, config: FASConfig):
   """
   lo, hi = search_box(config)
   margin = 1e-4  # a superset of the union of the boxes despite float32 rounding
-  inside = valid & jnp.all((local >= jnp.asarray(lo - margin, jnp.float32))
-                           & (local <= jnp.asarray(hi + margin, jnp.float32)), axis=-1)
+  lo, hi = np.asarray(lo - margin, np.float32), np.asarray(hi + margin, np.float32)
+  inside = valid
+  for j in range(3):
+    inside = inside & (local[:, j] >= lo[j]) & (local[:, j] <= hi[j])
   m = config.max_points
-  slot = jnp.where(inside, jnp.cumsum(inside) - 1, m)
-  buf = jnp.zeros((m, 3), local.dtype).at[slot].set(local, mode="drop")
+  n = local.shape[0]
+  # stream compaction: the k-th inside point goes to slot k (dropped when k >= m). Only
+  # the int32 source index is scattered, every point to a distinct slot (the outside
+  # ones to out-of-range slots m + n + i, dropped), then the rows are gathered.
+  rank = _cumsum_blocked(inside) - 1
+  i = jnp.arange(n, dtype=jnp.int32)
+  slot = jnp.where(inside, rank, m + n + i)
+  src = jnp.full((m,), n, jnp.int32).at[slot].set(i, mode="drop", unique_indices=True)
+  buf = jnp.stack([jnp.take(local[:, j], src, mode="fill", fill_value=0.0) for j in range(3)], -1)
   count = inside.sum()
   return buf, jnp.arange(m) < count, count <= m
 
@@ -376,13 +432,15 @@ def _check_factored(local, valid, widths_grid, deltas_grid, config: FASConfig):
   half = (widths_grid / 2)[None, :]  # (1, n_w)
   palm_y = ay[:, None] < half + f  # (P, n_w)
   inner_y = ay[:, None] <= half
-  mm = lambda a, c: jnp.dot(a.astype(jnp.float32), c.astype(jnp.float32),  # noqa: E731
-                            precision=jax.lax.Precision.HIGHEST)
   # fingers_y = palm_y & ~inner_y, and the finger and palm x-slabs are disjoint, so
-  # #fingers + #palm = (fingers_x | palm_x) @ palm_y - fingers_x @ inner_y: two 0/1
-  # matmuls with exact integer counts, (n_d, n_w) each
-  n_inner = mm(fingers_x, inner_y)
-  n_collision = mm(fingers_x | palm_x, palm_y) - n_inner
+  # #fingers + #palm = (fingers_x | palm_x) @ palm_y - fingers_x @ inner_y: 0/1 matmuls
+  # with exact integer counts, (n_d, n_w) each; both are blocks of ONE matmul
+  n_d, n_w = deltas_grid.shape[0], widths_grid.shape[0]
+  rows = jnp.concatenate([fingers_x, fingers_x | palm_x], 0).astype(jnp.float32)  # (2 n_d, P)
+  cols = jnp.concatenate([inner_y, palm_y], 1).astype(jnp.float32)  # (P, 2 n_w)
+  counts = jnp.dot(rows, cols, precision=jax.lax.Precision.HIGHEST)
+  n_inner = counts[:n_d, :n_w]
+  n_collision = counts[n_d:, n_w:] - n_inner
   if config.corridor_length > 0:
     back = -(b + f)
     corridor = ((x > back - config.corridor_length) & (x < back) & valid
@@ -415,13 +473,19 @@ def fas_candidate(depth, K, point, rotation, config: FASConfig, mask=True, score
     score: the candidate's score (passed through).
 
   Returns: :class:`FASResult` with scalar fields (``translation (3,)``, ``rotation (3,3)``).
+  (Vmapped over candidates with ``depth`` shared, :func:`point_image` runs once.)
   """
+  K = jnp.asarray(K, jnp.float32)
+  channels, valid = point_image(jnp.asarray(depth, jnp.float32), K)
+  return _fas_candidate(channels, valid, K, point, rotation, config, mask, score)
+
+
+def _fas_candidate(channels, valid_image, K, point, rotation, config: FASConfig, mask, score):
+  """:func:`fas_candidate` on the image's :func:`point_image`."""
   point = jnp.asarray(point, jnp.float32)
   rotation = jnp.asarray(rotation, jnp.float32)
-  K = jnp.asarray(K, jnp.float32)
-  v0, u0, covered = window_origin(point, rotation, K, depth.shape, config)
-  pts, valid = window_points(depth, K, v0, u0, config.window)
-  local = (pts - point) @ rotation
+  v0, u0, covered = window_origin(point, rotation, K, valid_image.shape, config)
+  local, valid = window_gripper_frame(channels, valid_image, v0, u0, point, rotation, config.window)
   if config.max_points > 0:
     local, valid, fits = compact_search_volume(local, valid, config)
     covered = covered & fits
@@ -469,7 +533,9 @@ def fas(depth, K, point, rotation, config: FASConfig, mask=None, score=None) -> 
   n = point.shape[0]
   mask = jnp.ones((n,), bool) if mask is None else mask
   score = jnp.ones((n,), jnp.float32) if score is None else score
-  one = lambda a: fas_candidate(depth, K, a[0], a[1], config, a[2], a[3])  # noqa: E731
+  K = jnp.asarray(K, jnp.float32)
+  channels, valid = point_image(depth, K)  # once per image, shared by every candidate
+  one = lambda a: _fas_candidate(channels, valid, K, a[0], a[1], config, a[2], a[3])  # noqa: E731
   return jax.lax.map(one, (point, rotation, mask, score), batch_size=min(config.chunk, max(n, 1)))
 
 

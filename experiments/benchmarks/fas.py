@@ -119,6 +119,8 @@ def main(argv=None):
   ap.add_argument("--min-depth", type=float, default=0.0,
                   help="size the window to cover every candidate beyond this depth (m; 0: the "
                   "FASConfig default window)")
+  ap.add_argument("--window", type=int, default=0, help="FASConfig.window (0: the default or --min-depth's)")
+  ap.add_argument("--max-points", type=int, default=-1, help="FASConfig.max_points (-1: the default)")
   ap.add_argument("--reps", type=int, default=5)
   ap.add_argument("--reference-candidates", type=int, default=0,
                   help="candidates timed with the brute force (0: all); its time is scaled to all")
@@ -140,7 +142,8 @@ def main(argv=None):
   pts, rot, _ = random_candidates(depth, K, args.candidates, seed=args.seed + 1, grid_hw=grid)
   base = fas.FASConfig()
   window = fas.required_window(base, K, (h, w), args.min_depth) if args.min_depth > 0 else base.window
-  cfg = fas.FASConfig(window=window)
+  window = args.window or window
+  cfg = fas.FASConfig(window=window, max_points=base.max_points if args.max_points < 0 else args.max_points)
   dev = jax.devices()[0]
   out = {
     "benchmark": "fas", "device": f"{dev.platform}:{dev.device_kind}", "host": platform.node(),
@@ -150,6 +153,7 @@ def main(argv=None):
     "window": window, "window_min_depth_m": args.min_depth, "max_points": cfg.max_points,
     "method": cfg.method,
   }
+  out["loadavg_1_5_15_at_start"] = [round(x, 2) for x in os.getloadavg()]
   args_j = tuple(jnp.asarray(a) for a in (depth, K, pts, rot))
   fn = jax.jit(fas.fas, static_argnames="config")
   t = time.perf_counter()
@@ -172,6 +176,7 @@ def main(argv=None):
     & (np.asarray(res.width)[:n_ref] == width.astype(np.float32))[cov]
     & (np.asarray(res.delta)[:n_ref] == delta.astype(np.float32))[cov]))
   out["valid_fraction"] = round(float(valid.mean()), 4)
+  out["loadavg_1_5_15_at_end"] = [round(x, 2) for x in os.getloadavg()]
 
   if args.detector:
     out["detector"] = detector_fps(args, depth, K)
