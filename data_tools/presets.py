@@ -8,8 +8,9 @@ the scene layout, renderer, sensors and collision labels. Presets:
   test_seen 100), 160x90 images, 16 grasp points per object.
 * ``tiny``: tests and the demo: one train scene plus one scene per test split,
   320x180 images, 8 objects (4 train, 2 similar, 2 novel) with 32 grasp points.
-* ``small``: CPU experiments: 30 train scenes (15k training images over both cameras)
-  and 2 scenes per test split, 24 objects with 128 grasp points, 320x180 images.
+* ``small``: CPU experiments: 16 train scenes (4,096 training images per camera) and 2
+  scenes per test split, 24 objects with 128 grasp points, 320x180 images (~40 min on
+  2 cores; experiments/RESULTS.md).
 * ``standard``: accelerator studies: the full 190 scenes and 88 objects, 640x360.
 
 Every preset keeps 256 frames per scene per camera (graspnetAPI hard-codes 256).
@@ -123,7 +124,7 @@ PRESETS: dict[str, DatasetConfig] = {
     num_train_objects=16,
     num_similar_objects=4,
     num_novel_objects=4,
-    train_scenes=30,
+    train_scenes=16,
     test_seen_scenes=2,
     test_similar_scenes=2,
     test_novel_scenes=2,
