@@ -14,7 +14,8 @@ rotation ``R`` (columns [approach ``a``, closing, height]; built from the candid
   A candidate without survivors is invalid.
 
 Gripper geometry. The boxes are exactly the official metric's (graspnetAPI
-``eval_utils.collision_detection``; GRASPNET.md step 5), in the gripper frame
+``eval_utils.collision_detection``; GRASPNET.md step 5), defined once in
+:mod:`graspjax.gripper` (shared with the evaluator), in the gripper frame
 ``p' = R^T (q - t)`` with ``d = config.grasp_depth``, ``h = config.height``,
 ``f = config.finger_width``, ``b = config.depth_base`` and all boxes ``|z| < h/2``:
 
@@ -70,7 +71,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspjax import geometry
+from graspjax import geometry, gripper
 
 
 def _grid(lo: float, hi: float, step: float) -> tuple[float, ...]:
@@ -117,10 +118,10 @@ class FASConfig:
   widths: tuple[float, ...] = _grid(0.01, 0.10, 0.01)
   deltas: tuple[float, ...] = _grid(-0.02, 0.02, 0.01)
   grasp_depth: float = 0.02
-  height: float = 0.02
-  finger_width: float = 0.01
-  depth_base: float = 0.02
-  n_min: int = 10
+  height: float = gripper.HEIGHT
+  finger_width: float = gripper.FINGER_WIDTH
+  depth_base: float = gripper.DEPTH_BASE
+  n_min: int = gripper.EMPTY_THRESH
   corridor_length: float = 0.0
   corridor_width: float = 0.04
   corridor_height: float = 0.02
@@ -384,34 +385,17 @@ def _check(local, valid, width, delta, config: FASConfig):
   """One ``(w, delta)`` for one candidate: ``(feasible, n_collision, n_inner)``.
 
   ``local``: ``(P, 3)`` points in the gripper frame at ``delta = 0`` (``R^T (q - p)``).
-  The masks are the metric's, verbatim (GRASPNET.md step 5).
+  The masks are the metric's, :func:`graspjax.gripper.boxes` (GRASPNET.md step 5).
   """
-  x = local[:, 0] - delta
-  y = local[:, 1]
-  z = local[:, 2]
-  h2 = config.height / 2
-  f = config.finger_width
-  b = config.depth_base
-  half = width / 2
-  mask1 = (z > -h2) & (z < h2)
-  mask2 = (x > -b) & (x < config.grasp_depth)
-  mask3 = y > -(half + f)
-  mask4 = y < -half
-  mask5 = y < half + f
-  mask6 = y > half
-  mask7 = (x > -(b + f)) & (x < -b)
-  left = mask1 & mask2 & mask3 & mask4
-  right = mask1 & mask2 & mask5 & mask6
-  palm = mask1 & mask3 & mask5 & mask7
-  inner = mask1 & mask2 & ~mask4 & ~mask6
-  occupied = left | right | palm
+  q = jnp.stack([local[:, 0] - delta, local[:, 1], local[:, 2]], -1)
+  f, b = config.finger_width, config.depth_base
+  box = gripper.boxes(q, width, config.grasp_depth, config.height, f, b)
+  occupied = box.occupied
   if config.corridor_length > 0:
-    back = -(b + f)
-    corridor = ((x > back - config.corridor_length) & (x < back)
-                & (jnp.abs(y) < config.corridor_width / 2) & (jnp.abs(z) < config.corridor_height / 2))
-    occupied = occupied | corridor
+    occupied = occupied | gripper.approach_box(q, config.corridor_length, config.corridor_width,
+                                               config.corridor_height, f, b)
   n_collision = jnp.sum(occupied & valid)
-  n_inner = jnp.sum(inner & valid)
+  n_inner = jnp.sum(box.inner & valid)
   return (n_collision == 0) & (n_inner >= config.n_min), n_collision, n_inner
 
 
@@ -419,19 +403,20 @@ def _check_factored(local, valid, widths_grid, deltas_grid, config: FASConfig):
   """All of the ``(w, delta)`` grid for one candidate at once: feasible ``(n_d, n_w)``.
 
   ``widths_grid (n_w,)``, ``deltas_grid (n_d,)`` (any order). Exactly the predicate of
-  :func:`_check`, using ``left | right <=> w/2 < |y| < w/2 + f``, palm ``|y| < w/2 + f``,
-  grasp space ``|y| <= w/2`` (float negation is exact).
+  :func:`_check`, in the per-axis interval form of :mod:`graspjax.gripper`: fingers
+  ``outer_y & ~inner_y``, palm ``outer_y``, grasp space ``inner_y`` (functions of
+  ``|y|`` and ``w`` only) times ``x`` intervals (functions of ``x - delta`` only).
   """
   x = local[:, 0][None, :] - deltas_grid[:, None]  # (n_d, P)
   z = local[:, 2]
   ay = jnp.abs(local[:, 1])
-  h2, f, b = config.height / 2, config.finger_width, config.depth_base
-  in_z = (z > -h2) & (z < h2) & valid  # (P,)
-  fingers_x = in_z & (x > -b) & (x < config.grasp_depth)  # (n_d, P): finger / grasp-space slab
-  palm_x = in_z & (x > -(b + f)) & (x < -b)
-  half = (widths_grid / 2)[None, :]  # (1, n_w)
-  palm_y = ay[:, None] < half + f  # (P, n_w)
-  inner_y = ay[:, None] <= half
+  f, b = config.finger_width, config.depth_base
+  in_z = gripper.z_slab(z, config.height) & valid  # (P,)
+  fingers_x = in_z & gripper.finger_x(x, config.grasp_depth, b)  # (n_d, P): finger / grasp-space slab
+  palm_x = in_z & gripper.palm_x(x, f, b)
+  width = widths_grid[None, :]  # (1, n_w)
+  palm_y = gripper.outer_y(ay[:, None], width, f)  # (P, n_w)
+  inner_y = gripper.inner_y(ay[:, None], width)
   # fingers_y = palm_y & ~inner_y, and the finger and palm x-slabs are disjoint, so
   # #fingers + #palm = (fingers_x | palm_x) @ palm_y - fingers_x @ inner_y: 0/1 matmuls
   # with exact integer counts, (n_d, n_w) each; both are blocks of ONE matmul
@@ -442,8 +427,7 @@ def _check_factored(local, valid, widths_grid, deltas_grid, config: FASConfig):
   n_inner = counts[:n_d, :n_w]
   n_collision = counts[n_d:, n_w:] - n_inner
   if config.corridor_length > 0:
-    back = -(b + f)
-    corridor = ((x > back - config.corridor_length) & (x < back) & valid
+    corridor = (gripper.approach_x(x, config.corridor_length, f, b) & valid
                 & (ay < config.corridor_width / 2) & (jnp.abs(z) < config.corridor_height / 2))
     n_collision = n_collision + corridor.sum(-1, dtype=jnp.float32)[:, None]
   return (n_collision == 0) & (n_inner >= config.n_min)
@@ -642,24 +626,19 @@ def _soft_check(local, valid, width, delta, dims: GripperDims, n_min, tau, count
   """Soft feasibility logit pieces of one ``(w, delta)``: ``log f``."""
   x = local[:, 0] - delta
   q = jnp.stack([x, local[:, 1], local[:, 2]], -1)
-  h2, f, b, d = dims.height / 2, dims.finger_width, dims.depth_base, dims.grasp_depth
-  half = width / 2
   v = valid.astype(q.dtype)
+  corridor = (dims.corridor_length, dims.corridor_width, dims.corridor_height) if use_corridor else (None,) * 3
+  bounds = gripper.box_bounds(width, dims.grasp_depth, dims.height, dims.finger_width, dims.depth_base,
+                              *corridor)
 
-  def box(lo, hi):
-    return jnp.exp(_log_in_box(q, jnp.stack(lo), jnp.stack(hi), tau)) * v
+  def box(name):
+    lo, hi = bounds[name]
+    return jnp.exp(_log_in_box(q, lo, hi, tau)) * v
 
-  left = box([-b, -(half + f), -h2], [d, -half, h2])
-  right = box([-b, half, -h2], [d, half + f, h2])
-  palm = box([-(b + f), -(half + f), -h2], [-b, half + f, h2])
-  inner = box([-b, -half, -h2], [d, half, h2])
-  n_collision = (left + right + palm).sum()
+  n_collision = (box("left") + box("right") + box("bottom")).sum()
   if use_corridor:
-    back = -(b + f)
-    corridor = box([back - dims.corridor_length, -dims.corridor_width / 2, -dims.corridor_height / 2],
-                   [back, dims.corridor_width / 2, dims.corridor_height / 2])
-    n_collision = n_collision + corridor.sum()
-  n_inner = inner.sum()
+    n_collision = n_collision + box("approach").sum()
+  n_inner = box("inner").sum()
   return (jax.nn.log_sigmoid((0.5 - n_collision) / count_tau)
           + jax.nn.log_sigmoid((n_inner - n_min + 0.5) / count_tau))
 

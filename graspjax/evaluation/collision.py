@@ -1,18 +1,13 @@
 """Gripper collision and emptiness against a point cloud, with the metric's exact boxes.
 
-graspnetAPI's ``eval_utils.collision_detection``: in the gripper frame
-``p' = R^T (p - t)`` (columns of R: approach x, closing y, height z), with the jaw
-``height`` fixed (0.02 m in the metric), finger width ``fw`` (0.01), ``depth_base``
-(0.02), grasp width ``w`` and depth ``d``, and all bounds strict unless noted:
-
-* every box: ``-height/2 < z < height/2``;
-* left finger: ``-depth_base < x < d`` and ``-w/2 - fw < y < -w/2``;
-* right finger: ``-depth_base < x < d`` and ``w/2 < y < w/2 + fw``;
-* palm: ``-depth_base - fw < x < -depth_base`` and ``-w/2 - fw < y < w/2 + fw``;
-* inner space: ``-depth_base < x < d`` and ``-w/2 <= y <= w/2`` (closed in y).
+graspnetAPI's ``eval_utils.collision_detection``: every point goes into the gripper
+frame ``p' = R^T (p - t)`` (columns of R: approach x, closing y, height z) and is
+tested against the boxes of :func:`graspjax.gripper.boxes` (the one definition of the
+fingers, the palm and the grasp space, shared with FAS; dimensions
+:data:`graspjax.gripper.HEIGHT` 0.02, ``FINGER_WIDTH`` 0.01, ``DEPTH_BASE`` 0.02).
 
 ``collision`` = any point in a finger or the palm; ``empty`` = fewer than
-``empty_thresh`` (10) points in the inner space. (The official code then ORs ``empty``
+``empty_thresh`` (10) points in the grasp space. (The official code then ORs ``empty``
 into its collision mask; callers do that themselves.)
 """
 
@@ -23,28 +18,12 @@ import functools
 import jax
 import jax.numpy as jnp
 
-HEIGHT = 0.02
-FINGER_WIDTH = 0.01
-DEPTH_BASE = 0.02
-EMPTY_THRESH = 10
+from graspjax import gripper
 
-
-def _boxes(local, width, depth, height, finger_width, depth_base):
-  """Membership masks of gripper-frame points ``local (..., P, 3)``; width/depth ``(..., 1)``."""
-  x, y, z = local[..., 0], local[..., 1], local[..., 2]
-  half = width / 2
-  m1 = (z > -height / 2) & (z < height / 2)
-  m2 = (x > -depth_base) & (x < depth)
-  m3 = y > -(half + finger_width)
-  m4 = y < -half
-  m5 = y < half + finger_width
-  m6 = y > half
-  m7 = (x > -(depth_base + finger_width)) & (x < -depth_base)
-  left = m1 & m2 & m3 & m4
-  right = m1 & m2 & m5 & m6
-  bottom = m1 & m3 & m5 & m7
-  inner = m1 & m2 & ~m4 & ~m6
-  return left | right | bottom, inner
+HEIGHT = gripper.HEIGHT
+FINGER_WIDTH = gripper.FINGER_WIDTH
+DEPTH_BASE = gripper.DEPTH_BASE
+EMPTY_THRESH = gripper.EMPTY_THRESH
 
 
 @functools.partial(
@@ -99,10 +78,10 @@ def gripper_collision(
     diff = points[None, :, :] - t[:, None, :]  # (c, P, 3)
     local = (diff[..., 0:1] * r[:, None, 0, :] + diff[..., 1:2] * r[:, None, 1, :]
              + diff[..., 2:3] * r[:, None, 2, :])
-    hit, inner = _boxes(local, w[:, None], d[:, None], height, finger_width, depth_base)
+    box = gripper.boxes(local, w[:, None], d[:, None], height, finger_width, depth_base)
     mm = m if per_grasp else point_mask[None, :]
-    collision = jnp.any(hit & mm, axis=-1)
-    empty = jnp.sum(inner & mm, axis=-1) < empty_thresh
+    collision = jnp.any(box.occupied & mm, axis=-1)
+    empty = jnp.sum(box.inner & mm, axis=-1) < empty_thresh
     return collision, empty
 
   xs = (rot, trans, wid, dep, masks if per_grasp else jnp.zeros((rot.shape[0],), bool))
