@@ -10,9 +10,11 @@ The same code runs on one CPU, on 8 fake CPU devices, on one GPU and on many hos
   come from ``jax.eval_shape``; the shardings (replicated over the mesh) are derived
   from them, and the init is jitted with ``out_shardings`` so nothing is built on one
   device first (big_vision).
-* :func:`train_step` ``(state, batch, rng, config) -> (state, metrics)`` is pure; it
-  rasterises the targets on device (``labels.avh_from_batch``), folds the step into the
-  rng, and is jitted with the state donated. Data parallelism is the batch's
+* :func:`train_step` ``(state, batch, rng, config, tables=None) -> (state, metrics)`` is
+  pure; it rasterises the targets on device (``labels.avh_from_batch``; with
+  ``data.labels='store'`` from rows of the device-resident table store ``tables``,
+  :func:`load_label_tables`, passed as a jit argument), folds the step into the rng,
+  and is jitted with the state donated. Data parallelism is the batch's
   ``PartitionSpec('data')`` on a ``jax.make_mesh`` mesh; XLA inserts the gradient
   all-reduce, and BatchNorm statistics are over the global batch, so 1 device and N
   devices compute the same step.
@@ -278,7 +280,8 @@ def _valid_mask(batch):
   return batch["valid"].astype(jnp.float32)[:, None, None, None]
 
 
-def train_step(state: TrainState, batch: dict, rng: jax.Array, config: TrainConfig):
+def train_step(state: TrainState, batch: dict, rng: jax.Array, config: TrainConfig,
+               tables: labels.GraspTable | None = None):
   """One optimiser step (pure).
 
   Args:
@@ -288,12 +291,14 @@ def train_step(state: TrainState, batch: dict, rng: jax.Array, config: TrainConf
     rng: a base key; the step is folded in (reserved for stochastic layers and
       on-device augmentation; the AVN itself is deterministic).
     config: the run config (static).
+    tables: the device table store (fields ``(S, M, ...)``) when the batch carries
+      ``table_index`` (``data.labels='store'``, :func:`load_label_tables`), else None.
 
   Returns: ``(new_state, metrics)``, metrics a dict of float32 scalars: ``loss``,
   ``grad_norm``, ``learning_rate``, ``positive_fraction`` (of the targets).
   """
   del rng  # folded per step by callers that need randomness: jax.random.fold_in(rng, state.step)
-  targets = labels.avh_from_batch(batch, config.labels)
+  targets = labels.avh_from_batch(batch, config.labels, tables=tables)
   mask = _valid_mask(batch)
 
   def loss_fn(params):
@@ -317,10 +322,14 @@ def train_step(state: TrainState, batch: dict, rng: jax.Array, config: TrainConf
 
 
 def make_train_step(config: TrainConfig, shardings: TrainState):
-  """``train_step`` jitted with donated state, the rng folded with the step."""
+  """``train_step`` jitted with donated state, the rng folded with the step.
 
-  def step(state, batch, rng):
-    return train_step(state, batch, jax.random.fold_in(rng, state.step), config)
+  Call it as ``step(state, batch, rng)`` or, with ``data.labels='store'``,
+  ``step(state, batch, rng, tables)``.
+  """
+
+  def step(state, batch, rng, tables=None):
+    return train_step(state, batch, jax.random.fold_in(rng, state.step), config, tables)
 
   return jax.jit(step, donate_argnums=(0,), out_shardings=(shardings, None))
 
@@ -373,9 +382,13 @@ def summarise_counts(counts: dict, topk) -> dict:
   return out
 
 
-def eval_step(state: TrainState, batch: dict, config: TrainConfig) -> dict:
-  """Held-out counts of one batch (pure): :func:`avh_topk_counts` + summed loss."""
-  targets = labels.avh_from_batch(batch, config.labels)
+def eval_step(state: TrainState, batch: dict, config: TrainConfig,
+              tables: labels.GraspTable | None = None) -> dict:
+  """Held-out counts of one batch (pure): :func:`avh_topk_counts` + summed loss.
+
+  ``tables``: the eval split's device table store when the batch carries ``table_index``.
+  """
+  targets = labels.avh_from_batch(batch, config.labels, tables=tables)
   logits, _ = avn.apply(
     {"params": state.params, "batch_stats": state.batch_stats}, batch, config.model, train=False
   )
@@ -388,14 +401,18 @@ def eval_step(state: TrainState, batch: dict, config: TrainConfig) -> dict:
   return counts
 
 
-def evaluate(state, batches, config: TrainConfig, jitted=None) -> dict:
-  """Run :func:`eval_step` over an iterable of batches; returns the summary dict."""
+def evaluate(state, batches, config: TrainConfig, jitted=None, tables=None) -> dict:
+  """Run :func:`eval_step` over an iterable of batches; returns the summary dict.
+
+  ``jitted``: ``jax.jit(functools.partial(eval_step, config=config))`` to reuse;
+  ``tables``: the split's device table store (``data.labels='store'``).
+  """
   fn = jitted or jax.jit(functools.partial(eval_step, config=config))
   total = None
   for i, batch in enumerate(batches):
     if config.eval_batches and i >= config.eval_batches:
       break
-    c = jax.device_get(fn(state, batch))
+    c = jax.device_get(fn(state, batch) if tables is None else fn(state, batch, tables=tables))
     total = c if total is None else {k: total[k] + c[k] for k in total}
   if total is None:
     return {}
@@ -481,6 +498,21 @@ def make_iterators(config: TrainConfig, mesh):
   return train_it, make_eval
 
 
+def load_label_tables(config: TrainConfig, mesh, split: str | None = None):
+  """The device table store of ``split`` (default ``data.split``), replicated over
+  ``mesh``, when the run rasterises from one (``source='pipeline'`` and
+  ``data.labels='store'``; ``graspjax.data.pipeline.load_table_store``); else None.
+
+  Pass it to the step from :func:`make_train_step` (or :func:`evaluate`'s ``tables``).
+  """
+  if config.source != "pipeline" or config.data.labels != "store":
+    return None
+  from graspjax.data import pipeline
+
+  store, _ = pipeline.load_table_store(config.data, split, mesh=mesh)
+  return store
+
+
 # ---------------------------------------------------------------------------- loop
 
 
@@ -524,7 +556,8 @@ def load_run_config(workdir: str | os.PathLike) -> TrainConfig:
   return config_lib.from_json(TrainConfig, path.read_text())
 
 
-def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=None, make_eval_iterator=None) -> dict:
+def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=None, make_eval_iterator=None,
+          tables=None, eval_tables=None) -> dict:
   """Train (or resume) in ``workdir``; returns the final metrics (and eval summary).
 
   Layout: ``config.json`` (resolved config), ``metrics.jsonl`` (one JSON object per
@@ -535,6 +568,9 @@ def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=Non
     workdir: run directory (created).
     train_iterator, make_eval_iterator: override the data (default
       :func:`make_iterators`); the train iterator must be checkpointable (grain).
+    tables, eval_tables: device table stores of the train / eval split for batches
+      that carry ``table_index``; default (None): loaded by :func:`load_label_tables`
+      when ``data.labels == 'store'``.
 
   Raises: :class:`NonFiniteLossError` on a NaN/inf loss (naming the step).
   """
@@ -552,6 +588,11 @@ def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=Non
   if train_iterator is None:
     train_iterator, default_eval = make_iterators(config, mesh)
     make_eval_iterator = make_eval_iterator or default_eval
+
+  if tables is None:
+    tables = load_label_tables(config, mesh)
+  if eval_tables is None and make_eval_iterator is not None and config.eval_split:
+    eval_tables = load_label_tables(config, mesh, config.eval_split)
 
   state, shardings = create_state(config, mesh)
   ckpt = Checkpointer(workdir / "checkpoints", max_to_keep=config.keep_checkpoints)
@@ -574,7 +615,7 @@ def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=Non
   def run_eval(step):
     if make_eval_iterator is None or not (config.eval_every or step == config.steps):
       return {}
-    summary = evaluate(state, make_eval_iterator(), config, eval_fn)
+    summary = evaluate(state, make_eval_iterator(), config, eval_fn, tables=eval_tables)
     if summary:
       writer.write({"kind": "eval", "step": step, "split": config.eval_split if config.source == "pipeline" else "random", **summary})
     return summary
@@ -584,7 +625,7 @@ def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=Non
     for step in range(start, config.steps):
       batch = next(train_iterator)
       with jax.transfer_guard("disallow"):
-        state, metrics = step_fn(state, batch, rng)
+        state, metrics = step_fn(state, batch, rng) if tables is None else step_fn(state, batch, rng, tables)
       pending.append(metrics)
       done = step + 1
       bar.update(1)

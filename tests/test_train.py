@@ -146,3 +146,36 @@ def test_restore_for_inference_and_cli(tmp_path):
   assert cli.main(["train", "--config", TINY_CONFIG, "--workdir", str(workdir), "--set", "nope=1"]) == 2
   with pytest.raises(FileNotFoundError, match="config.json"):
     train.restore_for_inference(tmp_path / "empty")
+
+
+@pytest.mark.slow  # two train-step compilations: ~60 s on 2 busy cores (+ the tiny_dataset fixture)
+def test_store_labels_train_like_device_labels(tiny_dataset, tmp_path):
+  """`train` with data.labels='store' (device table store + orientation sets) takes the
+  same steps as labels='device' (tables shipped per record, per-row rasteriser path)."""
+  from graspjax.data import tables
+
+  out = tmp_path / "tables"
+  tables.build_tables(tiny_dataset, "kinect", [0], out_dir=out, config=tables.TableConfig(friction_threshold=0.8),
+                      progress=False)
+  common = ["source=pipeline", f"data.dataset={tiny_dataset}", f"data.tables={out}", "data.camera=kinect",
+            "data.split=train", "data.batch_size=4", "data.frames=[0,1,2,3,4,5,6,7]", "data.read_threads=1",
+            "mesh_shape=[2]", "steps=3", "log_every=3", "checkpoint_every=3", "labels.friction_threshold=0.8",
+            "optim.learning_rate=1e-3"]
+  results = {}
+  for name, extra in (("device", ["data.labels=device", "data.orientation_set=off"]),
+                      ("store", ["data.labels=store", "data.orientation_set=on"])):
+    cfg = tiny_config(*common, *extra)
+    if name == "store":
+      store = train.load_label_tables(cfg, train.make_mesh(cfg))
+      assert store.has_orientations and store.mask.shape[0] == 1  # one train scene
+    results[name] = train.train(cfg, tmp_path / name)
+  dev, sto = results["device"], results["store"]
+  assert dev["step"] == sto["step"] == 3
+  assert dev["train"]["positive_fraction"] > 0  # the targets hold real positives
+  assert sto["train"]["positive_fraction"] == dev["train"]["positive_fraction"]
+  np.testing.assert_allclose(sto["train"]["loss"], dev["train"]["loss"], rtol=1e-6)
+  _close(sto["state"].params, dev["state"].params, rtol=1e-6, atol=1e-7)
+  _close(sto["state"].batch_stats, dev["state"].batch_stats, rtol=1e-6, atol=1e-7)
+  fresh = jax.device_get(train.create_state(cfg, train.make_mesh(cfg))[0])
+  assert max(float(np.max(np.abs(a - b))) for a, b in
+             zip(jax.tree.leaves(sto["state"].params), jax.tree.leaves(fresh.params))) > 1e-4
