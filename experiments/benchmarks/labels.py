@@ -2,15 +2,19 @@
 
 Prints one JSON object (and writes it to --out when given):
 
-* ``rasteriser``: frames/s of the jit rasteriser (vmapped over a batch), of its numpy
-  twin and of the loop oracle (tests/test_labels_loop.py) on the same frames, for a
-  synthetic frame (tiny-benchmark scale) and a GraspNet-scale frame (10 objects x 3,500
-  grasp points); the oracle is timed on a prefix of the rows and scaled linearly (it is
-  a plain loop over rows) where timing all rows would take minutes -- the JSON says so.
+* ``rasteriser``: frames/s of the jit rasteriser (vmapped over a batch) with the tables'
+  orientation sets (classes once per (object, label view, label angle), gathered per
+  row: the path tables from labels take) and per row (the old path), same frames, same
+  run, checked equal; of its numpy twin and of the loop oracle
+  (tests/test_labels_loop.py), for a synthetic frame (tiny-benchmark scale) and a
+  GraspNet-scale frame (10 objects x 3,500 grasp points x 50 label-grid rows); the
+  oracle is timed on a prefix of the rows and scaled linearly (it is a plain loop over
+  rows) where timing all rows would take minutes -- the JSON says so.
 * ``train_step``: the AVN train step at the paper configuration (ResNet-50, 384 x 288,
   V*A = 360, batch --step-batch) with precomputed AVH targets and with on-device
-  rasterisation from GraspNet-scale tables inside the step; the difference is the label
-  cost, reported per image and as a fraction of the step.
+  rasterisation from GraspNet-scale tables inside the step (orientation-set path); the
+  difference is the label cost, reported per image and as a fraction of the step; the
+  rasteriser alone (both paths) is timed in the same interleaved repetitions.
 * ``pipeline``: batches/s of the grain pipeline at the tiny training config (128 x 96,
   batch 8, labels on device and on host, 0 and 2 workers) vs train steps/s of the tiny
   config, on a small GraspNet-layout dataset written to a temp folder.
@@ -50,65 +54,72 @@ def device_name() -> str:
   return f"{d.platform}:{d.device_kind} x{jax.device_count()} ({os.cpu_count()} host cores, {platform.machine()})"
 
 
-def scene_table(rng, num_objects, points_per_object, rows_per_point, K, image_hw):
-  """A GraspNet-like table in the frame-0 camera: objects (spheres of 3-6 cm) in view at
-  0.45-0.8 m; each label point holds ``rows_per_point`` (view, angle) rows whose
-  approach points into the surface (within 60 degrees of the inward normal)."""
+def label_grid_arrays(rng, num_objects, points_per_object, rows_per_point, K, image_hw) -> dict:
+  """A GraspNet-like table in the tables.py on-disk layout, rows on the label grid.
+
+  Objects are spheres of 3-6 cm at 0.45-0.8 m in view of the frame-0 camera, each in a
+  random pose; every label point holds ``rows_per_point`` distinct (label view, label
+  angle) rows out of 300 x 12 whose approach points into the surface (within 60 degrees of
+  the inward normal), sorted like a built table; mu in {0.1, ..., 0.4}.
+  """
+  from graspjax.data import tables
+
   h, w = image_hw
-  pts, app, clo, fr, obj = [], [], [], [], []
+  views = geo.generate_views(tables.NUM_LABEL_VIEWS)
+  num_angles = 12
+  model_points, poses, point_index, view, angle = [], [], [], [], []
   for o in range(num_objects):
     z = rng.uniform(0.45, 0.8)
     centre = np.asarray(geo.back_project(np.asarray([rng.uniform(0.15, 0.85) * w, rng.uniform(0.15, 0.85) * h]), z, K))
-    radius = rng.uniform(0.03, 0.06)
+    pose = np.eye(4, dtype=np.float32)
+    pose[:3, :3] = np.asarray(geo.quaternion_to_matrix(rng.normal(size=4).astype(np.float32)))
+    pose[:3, 3] = centre
+    poses.append(pose)
     normal = rng.normal(size=(points_per_object, 3))
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    p = centre + radius * normal
-    n = points_per_object * rows_per_point
-    inward = -np.repeat(normal, rows_per_point, 0)
-    a = inward + rng.normal(scale=0.6, size=(n, 3))
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    r = rng.normal(size=(n, 3))
-    c = r - np.sum(r * a, 1, keepdims=True) * a
-    c /= np.linalg.norm(c, axis=1, keepdims=True)
-    pts.append(np.repeat(p, rows_per_point, 0))
-    app.append(a)
-    clo.append(c)
-    fr.append(rng.choice([0.1, 0.2, 0.3, 0.4], n))
-    obj.append(np.full(n, o))
-  m = sum(len(x) for x in pts)
-  return L.GraspTable(
-    point=np.concatenate(pts).astype(np.float32), approach=np.concatenate(app).astype(np.float32),
-    closing=np.concatenate(clo).astype(np.float32), friction=np.concatenate(fr).astype(np.float32),
-    width=np.full(m, 0.05, np.float32), depth=np.full(m, 0.02, np.float32),
-    object_index=np.concatenate(obj).astype(np.int32), mask=np.ones(m, bool))
-
-
-def graspnet_table_bytes(rng, num_objects, points_per_object, rows_per_point, tmp: Path) -> dict:
-  """On-disk size of a GraspNet-scale table in the tables.py layout (random rows)."""
-  from graspjax.data import tables
-
+    model_points.append((rng.uniform(0.03, 0.06) * normal).astype(np.float32))
+    # approach = -view: inward when the view is within 60 degrees of the outward normal
+    ok = np.repeat(normal @ views.T > 0.5, num_angles, axis=1)  # (P, 300 * 12)
+    score = np.where(ok, rng.random(ok.shape), -1.0)
+    pick = np.sort(np.argpartition(-score, rows_per_point - 1, axis=1)[:, :rows_per_point], axis=1)
+    point_index.append(np.repeat(np.arange(points_per_object) + o * points_per_object, rows_per_point))
+    view.append((pick // num_angles).ravel())
+    angle.append((pick % num_angles).ravel())
   n_points = num_objects * points_per_object
-  n = n_points * rows_per_point
-  point = np.repeat(np.arange(n_points), rows_per_point)
-  arrays = dict(
+  point_index = np.concatenate(point_index)
+  n = point_index.shape[0]
+  return dict(
     version=np.int32(tables.TABLE_VERSION), friction_threshold=np.float32(0.4),
     self_collision=np.bool_(True), merge_depths=np.bool_(True),
-    object_ids=np.arange(num_objects, dtype=np.int16),
-    poses=np.tile(np.eye(4, dtype=np.float32), (num_objects, 1, 1)),
-    model_points=rng.normal(scale=0.03, size=(n_points, 3)).astype(np.float32),
+    object_ids=np.arange(num_objects, dtype=np.int16), poses=np.stack(poses),
+    model_points=np.concatenate(model_points),
     point_offsets=np.arange(0, n_points + 1, points_per_object, dtype=np.int64),
-    angle_values=(np.arange(12) * np.pi / 12).astype(np.float32),
-    point_index=point.astype(np.uint16 if n_points <= 65535 else np.uint32),
-    view=np.sort(rng.integers(0, 300, n).reshape(n_points, rows_per_point), 1).ravel().astype(np.uint16),
-    angle=rng.integers(0, 12, n).astype(np.uint8),
+    angle_values=(np.arange(num_angles) * np.float32(np.pi / num_angles)).astype(np.float32),
+    point_index=point_index.astype(np.uint16 if n_points <= 65535 else np.uint32),
+    view=np.concatenate(view).astype(np.uint16), angle=np.concatenate(angle).astype(np.uint8),
     friction=rng.choice(np.asarray([0.1, 0.2, 0.3, 0.4], np.float32), n).astype(np.float16),
     width=rng.uniform(0.01, 0.1, n).astype(np.float16),
     depth=rng.choice(np.asarray([0.01, 0.02, 0.03, 0.04], np.float32), n).astype(np.float16),
   )
+
+
+def scene_table(rng, num_objects, points_per_object, rows_per_point, K, image_hw) -> L.GraspTable:
+  """:func:`label_grid_arrays` expanded like ``tables.load_table`` (with its orientation set)."""
+  from graspjax.data import tables
+
+  return tables.expand_table(label_grid_arrays(rng, num_objects, points_per_object, rows_per_point, K, image_hw))
+
+
+def graspnet_table_bytes(rng, num_objects, points_per_object, rows_per_point, tmp: Path) -> dict:
+  """On-disk size of a GraspNet-scale table in the tables.py layout (label-grid rows)."""
+  from graspjax.data import tables
+
+  arrays = label_grid_arrays(rng, num_objects, points_per_object, rows_per_point, paper_K(), PAPER_HW)
+  n = int(arrays["point_index"].shape[0])
   nbytes = tables.save_table(tmp / "graspnet_scale.npz", arrays)
   return {"rows": n, "bytes_per_scene": nbytes, "bytes_per_frame": nbytes / 256,
           "dense_bytes_per_image": 2_488_320, "ratio_to_dense": nbytes / 256 / 2_488_320,
-          "note": "random rows in the on-disk layout (real rows compress better: sorted, correlated)"}
+          "note": "synthetic label-grid rows (random views/angles/mu/width) in the on-disk layout"}
 
 
 def paper_K():
@@ -127,15 +138,19 @@ def timed(fn, reps):
   return float(np.median(times))
 
 
-def bench_rasteriser(name, table, K, depth, batch, reps, oracle_rows):
-  from test_labels_loop import loop_avh
-
+def pad_like_pipeline(table: L.GraspTable) -> L.GraspTable:
+  """Rows padded to a power of two, the orientation set to the pipeline's bound
+  ``min(rows, objects x 300 x 12)`` (``tables.max_orientations``)."""
   m = int(table.mask.shape[0])
-  size = 1 << int(np.ceil(np.log2(m)))
-  padded = L.pad_table(table, size)
-  rng = np.random.default_rng(1)
+  bound = min(m, (int(np.max(table.object_index)) + 1) * 300 * 12)
+  return L.pad_table(table, 1 << int(np.ceil(np.log2(m))), num_orientations=bound)
+
+
+def random_poses(batch, seed=1):
+  """Cameras near frame 0: rotations up to ~0.15 rad, 2 cm shifts, ``(batch, 4, 4)``."""
+  rng = np.random.default_rng(seed)
   poses = []
-  for _ in range(batch):  # cameras near frame 0: rotations up to ~0.15 rad, 2 cm shifts
+  for _ in range(batch):
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
@@ -144,15 +159,34 @@ def bench_rasteriser(name, table, K, depth, batch, reps, oracle_rows):
     pose[:3, :3] = np.eye(3) + np.sin(ang) * k + (1 - np.cos(ang)) * k @ k
     pose[:3, 3] = rng.normal(scale=0.02, size=3)
     poses.append(pose)
-  poses = np.stack(poses)
-  stacked = jax.tree.map(lambda a: jnp.asarray(np.broadcast_to(a, (batch,) + a.shape)), padded)
+  return np.stack(poses)
+
+
+def bench_rasteriser(name, table, K, depth, batch, reps, oracle_rows):
+  """Frames/s of the jit rasteriser with the orientation set (new) and per row (old, same
+  frames, same run), of the numpy twin and of the loop oracle."""
+  from test_labels_loop import loop_avh
+
+  m = int(table.mask.shape[0])
+  padded = pad_like_pipeline(table)
+  size = int(padded.mask.shape[0])
+  per_row = padded.without_orientations()
+  poses = random_poses(batch)
   ks = jnp.asarray(np.broadcast_to(K, (batch, 3, 3)))
   depths = jnp.asarray(np.broadcast_to(depth, (batch,) + depth.shape))
   poses_d = jnp.asarray(poses)
   fn = jax.jit(lambda t, p, k, d: L.rasterize_avh_batch(t, p, k, PAPER_HW, PAPER, d))
-  jit_s = timed(lambda: fn(stacked, poses_d, ks, depths).block_until_ready(), reps) / batch
-  ref0 = np.asarray(fn(stacked, poses_d, ks, depths))[0]
+  out = {"frame": name, "table_rows": m, "padded_rows": size, "batch": batch,
+         "orientations": int(table.num_orientations), "padded_orientations": int(padded.num_orientations)}
+  avhs, secs = {}, {}
+  for label, t in (("orientation_set", padded), ("per_row", per_row)):
+    stacked = jax.tree.map(lambda a: jnp.asarray(np.broadcast_to(a, (batch,) + a.shape)), t)
+    secs[label] = timed(lambda: fn(stacked, poses_d, ks, depths).block_until_ready(), reps) / batch
+    avhs[label] = np.asarray(fn(stacked, poses_d, ks, depths))
+    del stacked
+  ref0 = avhs["orientation_set"][0]
   np_s = timed(lambda: L.rasterize_avh_numpy(padded, poses[0], K, PAPER_HW, PAPER, depth), max(1, reps // 2))
+  twin_equal = bool(np.array_equal(L.rasterize_avh_numpy(padded, poses[0], K, PAPER_HW, PAPER, depth), ref0))
   rows = min(m, oracle_rows)
   t = time.perf_counter()
   loop = loop_avh(table.point[:rows], table.approach[:rows], table.closing[:rows], table.friction[:rows],
@@ -161,18 +195,21 @@ def bench_rasteriser(name, table, K, depth, batch, reps, oracle_rows):
   agree = None
   if rows == m:
     agree = bool(np.array_equal(loop, ref0))
-  positives = int((ref0 > 0).sum())
-  return {
-    "frame": name, "table_rows": m, "padded_rows": size, "batch": batch,
-    "positives_per_frame": positives,
-    "jit_frames_per_s": 1.0 / jit_s, "jit_ms_per_frame": 1e3 * jit_s,
-    "numpy_twin_frames_per_s": 1.0 / np_s,
+  out.update({
+    "positives_per_frame": int((ref0 > 0).sum()),
+    "jit_frames_per_s": 1.0 / secs["orientation_set"], "jit_ms_per_frame": 1e3 * secs["orientation_set"],
+    "jit_per_row_frames_per_s": 1.0 / secs["per_row"], "jit_per_row_ms_per_frame": 1e3 * secs["per_row"],
+    "orientation_set_speedup_over_per_row": secs["per_row"] / secs["orientation_set"],
+    "orientation_set_equals_per_row_all_frames": bool(np.array_equal(avhs["orientation_set"], avhs["per_row"])),
+    "numpy_twin_frames_per_s": 1.0 / np_s, "numpy_twin_equals_jit": twin_equal,
     "loop_oracle_frames_per_s": 1.0 / loop_s,
     "loop_oracle_timed_rows": rows, "loop_oracle_extrapolated": rows < m,
-    "jit_over_loop_ratio": loop_s / jit_s,
+    "jit_over_loop_ratio": loop_s / secs["orientation_set"],
     "jit_equals_loop_oracle": agree,
     "table_bytes_per_image_transfer": int(sum(np.asarray(x).nbytes for x in jax.tree.leaves(padded))),
-  }
+    "load_average_1_5_15": list(os.getloadavg()),
+  })
+  return out
 
 
 def bench_train_step(table, K, depth, batch, reps):
@@ -188,7 +225,7 @@ def bench_train_step(table, K, depth, batch, reps):
   h, w = PAPER_HW
   r = np.random.default_rng(0)
   m = int(table.mask.shape[0])
-  padded = L.pad_table(table, 1 << int(np.ceil(np.log2(m))))
+  padded = pad_like_pipeline(table)
   common = {"rgb": r.integers(0, 256, (batch, h, w, 3), dtype=np.uint8),
             "depth": np.broadcast_to(depth, (batch, h, w)).astype(np.float32),
             "K": np.broadcast_to(K, (batch, 3, 3)).astype(np.float32),
@@ -200,6 +237,7 @@ def bench_train_step(table, K, depth, batch, reps):
   fn = jax.jit(lambda t, p, k, d: L.rasterize_avh_batch(t, p, k, PAPER_HW, PAPER, d))
   table_args = [jax.device_put(x) for x in (L.GraspTable.from_batch(with_table), with_table["camera_pose"],
                                              with_table["K"], with_table["depth"])]
+  per_row_args = [table_args[0].without_orientations()] + table_args[1:]
   batches = {"precomputed_avh": jax.device_put(with_avh, T.batch_sharding(mesh)),
              "table_rasterised_in_step": jax.device_put(with_table, T.batch_sharding(mesh))}
   holder = {"state": state}
@@ -211,10 +249,16 @@ def bench_train_step(table, K, depth, batch, reps):
   def run_labels():
     fn(*table_args).block_until_ready()
 
+  def run_labels_per_row():
+    fn(*per_row_args).block_until_ready()
+
   for b in batches.values():  # compile
     run_step(b)
   run_labels()
-  times = {"precomputed_avh": [], "table_rasterised_in_step": [], "labels_alone": []}
+  run_labels_per_row()
+  load_before = list(os.getloadavg())
+  times = {"precomputed_avh": [], "table_rasterised_in_step": [], "labels_alone": [],
+           "labels_alone_per_row": []}
   for _ in range(reps):  # interleaved, so load drift on a shared machine hits all three alike
     for name, b in batches.items():
       t = time.perf_counter()
@@ -223,9 +267,16 @@ def bench_train_step(table, K, depth, batch, reps):
     t = time.perf_counter()
     run_labels()
     times["labels_alone"].append(time.perf_counter() - t)
+    t = time.perf_counter()
+    run_labels_per_row()
+    times["labels_alone_per_row"].append(time.perf_counter() - t)
   med = {k: float(np.median(v)) for k, v in times.items()}
   return {"config": "paper: resnet50, 384x288, V*A=360, float32 on CPU", "batch": batch,
-          "table_rows": m, "reps_interleaved": reps, "all_times_s": times,
+          "table_rows": m, "orientations": int(table.num_orientations), "reps_interleaved": reps,
+          "labels": "in step and labels_alone: orientation-set path; labels_alone_per_row: per-row path",
+          "load_average_before_after": [load_before, list(os.getloadavg())], "all_times_s": times,
+          "labels_alone_per_row_s_per_image": med["labels_alone_per_row"] / batch,
+          "label_fraction_of_step_standalone_per_row": med["labels_alone_per_row"] / med["precomputed_avh"],
           "step_s_precomputed_avh": med["precomputed_avh"],
           "step_s_table_in_step": med["table_rasterised_in_step"],
           "labels_alone_s_per_image": med["labels_alone"] / batch,
