@@ -406,7 +406,8 @@ def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None
   ``(S, M, ...)`` (scenes in sorted order, ``M`` = :func:`resolve_max_grasps`; with
   ``(S, U, 3)`` orientation sets when :func:`resolve_max_orientations` gives ``U > 0``),
   replicated over ``mesh`` (or on the default device when None), and ``{scene: slot}``,
-  the ``table_index`` the pipeline writes. Memory: S x (M x 60 + U x 24) bytes per device.
+  the ``table_index`` the pipeline writes. Memory: S x (M x 57 + U x 24) bytes per device
+  (53 B per row without orientation sets).
   """
   import jax
 
