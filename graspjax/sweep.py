@@ -350,8 +350,18 @@ class TrialPlan:
     return out
 
 
+def config_digest(config: str) -> str | None:
+  """Short sha256 of a config file's bytes (``path.py`` or ``path.py:arg``; relative paths
+  from the working directory), or None when the file does not exist. It is part of the
+  train stage's spec, so editing a config file retrains instead of reusing a stale model."""
+  path = Path(config.split(":", 1)[0])
+  if not path.is_file():
+    return None
+  return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
 def plan_trial(trial: ResolvedTrial) -> TrialPlan:
-  """The stages of a trial (pure: no file system access)."""
+  """The stages of a trial (reads nothing but the train config file, for its digest)."""
   exp = trial.experiment
   dataset = Stage("dataset", {"path": exp.dataset, "preset": exp.dataset_preset,
                               "seed": exp.dataset_seed, "set": list(exp.dataset_set)})
@@ -380,6 +390,9 @@ def plan_trial(trial: ResolvedTrial) -> TrialPlan:
     train_set += list(exp.train_set)
     spec = {"dataset": dataset.key, "config": exp.train_config, "set": train_set,
             "dataset_field": exp.train_dataset_field}
+    digest = config_digest(exp.train_config)
+    if digest is not None:
+      spec["config_digest"] = digest
     if exp.train_tables_field:
       spec |= {"tables": tables_for(exp.train_camera).key, "tables_field": exp.train_tables_field}
     train = Stage("train", spec)
@@ -387,6 +400,8 @@ def plan_trial(trial: ResolvedTrial) -> TrialPlan:
   like_train = None
   if exp.source != "avn" and exp.candidates_like_train:
     like_train = {"config": exp.train_config, "set": list(exp.train_set)}
+    if config_digest(exp.train_config) is not None:
+      like_train["config_digest"] = config_digest(exp.train_config)
   model = train.key if train is not None else (exp.checkpoint if exp.source == "avn" else None)
   splits = [s for s in SPLITS if s in exp.splits]
   dump = Stage("dump", {

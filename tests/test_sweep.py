@@ -425,3 +425,22 @@ def test_frame_stride_spreads_the_scored_frames_and_reaches_every_stage(tmp_path
   assert info["frames"] == 2
   out = tmp_path / "noisy" / "scenes" / "scene_0100" / "realsense" / "depth"
   assert sorted(p.name for p in out.iterdir() if not p.is_symlink()) == ["0000.png", "0004.png"]
+
+
+def test_editing_the_train_config_file_changes_the_train_stage(tmp_path, monkeypatch):
+  import dataclasses
+  monkeypatch.chdir(tmp_path)
+  (tmp_path / "cfg.py").write_text("STEPS = 10\n")
+  exp = S.ExperimentConfig(train_config="cfg.py:arg")
+  gt = dataclasses.replace(exp, source="gt")
+
+  def keys():
+    return (S.plan_trial(S.ResolvedTrial("t", exp, (), ())).train.key,
+            S.plan_trial(S.ResolvedTrial("t", gt, (), ())).dump.key)
+
+  before = keys()
+  assert keys() == before  # deterministic
+  (tmp_path / "cfg.py").write_text("STEPS = 20\n")
+  after = keys()
+  assert after[0] != before[0] and after[1] != before[1]
+  assert S.config_digest("missing.py") is None
