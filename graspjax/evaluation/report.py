@@ -44,6 +44,18 @@ def per_object(results) -> dict:
   return out
 
 
+def outcomes(objects: dict) -> dict:
+  """What happened to the scored grasps, over all objects of a :func:`per_object` dict:
+  ``grasps`` and the rates of ``collision`` (with the scene models or the table), ``empty``
+  (too few model points between the fingers) and ``fc@mu`` (force closure at that friction
+  coefficient; the rest of the non-colliding, non-empty grasps failed force closure)."""
+  n = sum(o["grasps"] for o in objects.values())
+  if not n:
+    return {"grasps": 0}
+  keys = ["collision_rate", "empty_rate"] + [f"fc@{mu:.1f}" for mu in MU_LIST]
+  return {"grasps": n, **{k: sum(o[k] * o["grasps"] for o in objects.values()) / n for k in keys}}
+
+
 def build_summary(results, camera: str, frames) -> dict:
   """The JSON summary: overall, per scene, per split (seen/similar/novel), per mu, per object."""
   precision = np.stack([r.precision for r in results])
@@ -55,6 +67,7 @@ def build_summary(results, camera: str, frames) -> dict:
     if idx:
       per_split[name] = {**summarize(precision[idx]), "scenes": len(idx)}
   bad = {f"{r.scene:04d}": {str(k): v for k, v in r.bad_rows.items()} for r in results if r.bad_rows}
+  objects = per_object(results)
   return {
     "camera": camera,
     "scenes": scenes,
@@ -63,7 +76,8 @@ def build_summary(results, camera: str, frames) -> dict:
     "per_split": per_split,
     "per_scene": per_scene,
     "per_mu": per_mu(precision),
-    "per_object": per_object(results),
+    "per_object": objects,
+    "outcomes": outcomes(objects),
     "dropped_rows": bad,
   }
 
@@ -78,6 +92,11 @@ def format_table(summary: dict) -> str:
     lines.append(f"{key:14s} {s['AP']:8.2f} {s['AP0.8']:8.2f} {s['AP0.4']:8.2f}")
   lines.append(f"{'all':14s} {summary['AP']:8.2f} {summary['AP0.8']:8.2f} {summary['AP0.4']:8.2f}")
   lines.append("AP per mu: " + "  ".join(f"{k}: {v:.2f}" for k, v in summary["per_mu"].items()))
+  o = summary.get("outcomes", {})
+  if o.get("grasps"):
+    lines.append(f"{o['grasps']} scored grasps: {100 * o['collision_rate']:.1f}% collide, "
+                 f"{100 * o['empty_rate']:.1f}% empty, force closure at mu <= 0.4 / 0.8 / 1.2: "
+                 f"{100 * o['fc@0.4']:.1f}% / {100 * o['fc@0.8']:.1f}% / {100 * o['fc@1.2']:.1f}%")
   if summary["dropped_rows"]:
     n = sum(sum(v.values()) for v in summary["dropped_rows"].values())
     lines.append(f"WARNING: {n} dump row(s) with NaN/inf or an improper rotation were dropped "
