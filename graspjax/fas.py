@@ -36,7 +36,8 @@ Neighbourhood. The gripper's volume over the whole search (union over all ``w`` 
 ``delta``) is a box in the gripper frame; the bounding rectangle of its 8 projected
 corners contains the projection of every point inside it (a box in front of the camera
 projects into the convex hull of its projected corners). Each candidate reads a fixed
-``config.window x config.window`` pixel neighbourhood placed to contain that rectangle;
+``config.window x config.window`` pixel neighbourhood (clamped to the image) placed to
+contain that rectangle;
 when the rectangle does not fit (the candidate is too close to the camera for the
 window, or the box crosses the camera plane) the candidate is marked ``covered=False``
 and rejected. :func:`required_window` gives the window that covers every candidate
@@ -99,7 +100,11 @@ class FASConfig:
     cell_depth: statistic over a cell's valid pixels giving the contact depth:
       'median' (robust, default), 'mean', 'min' (nearest surface) or 'center' (the
       depth at the pixel nearest the cell centre, 0 if invalid).
-    window: side in pixels of the square neighbourhood each candidate reads.
+    window: side in pixels of the square neighbourhood each candidate reads (clamped
+      to the image's height / width, :func:`window_shape`). Default 112: on the
+      benchmark's 288x384 frame (fx 252 px, candidates at 0.35-0.8 m) 99.4% of the
+      candidates are covered with ``max_points=3072`` (96 and 2048, the earlier
+      default: 94.0%; experiments/benchmarks/fas.py).
     method: how the ``(w, delta)`` grid is evaluated for a candidate. 'grid': the
       metric's masks vmapped over the grid (``O(P n_w n_d)`` elementwise work).
       'factored' (default, same predicate, exact): every box is an ``(x, z)``
@@ -126,9 +131,9 @@ class FASConfig:
   corridor_width: float = 0.04
   corridor_height: float = 0.02
   cell_depth: Literal["median", "mean", "min", "center"] = "median"
-  window: int = 96
+  window: int = 112
   method: Literal["factored", "grid"] = "factored"
-  max_points: int = 2048
+  max_points: int = 3072
   chunk: int = 16
 
   def __post_init__(self):
@@ -261,15 +266,15 @@ def window_origin(point, rotation, K, image_hw, config: FASConfig):
     point: ``(3,)`` contact point ``p`` (camera frame, m).
     rotation: ``(3, 3)`` gripper rotation.
     K: ``(3, 3)`` intrinsics of the depth image.
-    image_hw: static ``(H, W)``, each ``>= config.window``.
+    image_hw: static ``(H, W)``.
     config: static :class:`FASConfig`.
 
-  Returns: ``(v0, u0, covered)``: int32 top-left row and column of the window and a
-  bool that is True when every pixel whose point could lie in any gripper box at any
-  ``(w, delta)`` is inside the window.
+  Returns: ``(v0, u0, covered)``: int32 top-left row and column of the window (of
+  :func:`window_shape` pixels) and a bool that is True when every pixel whose point
+  could lie in any gripper box at any ``(w, delta)`` is inside the window.
   """
   h, w = image_hw
-  win = config.window
+  win_h, win_w = window_shape(config, image_hw)
   lo, hi = search_box(config)
   corners = point + _corners(lo, hi) @ rotation.T  # (8, 3) camera frame
   in_front = jnp.all(corners[:, 2] > 1e-4)
@@ -278,7 +283,7 @@ def window_origin(point, rotation, K, image_hw, config: FASConfig):
   v = K[1, 1] * corners[:, 1] / z + K[1, 2]
   margin = 0.01  # pixels, against rounding at the rectangle's edge
 
-  def axis(c, n):
+  def axis(c, n, win):
     lo_px = jnp.clip(jnp.floor(c.min() - margin), 0, n - 1)
     hi_px = jnp.clip(jnp.ceil(c.max() + margin), 0, n - 1)
     span = hi_px - lo_px + 1
@@ -286,9 +291,16 @@ def window_origin(point, rotation, K, image_hw, config: FASConfig):
     empty = (c.max() + margin < 0) | (c.min() - margin > n - 1)  # wholly outside: nothing to see
     return start.astype(jnp.int32), (span <= win) | empty
 
-  u0, ok_u = axis(u, w)
-  v0, ok_v = axis(v, h)
+  u0, ok_u = axis(u, w, win_w)
+  v0, ok_v = axis(v, h, win_h)
   return v0, u0, in_front & ok_u & ok_v
+
+
+def window_shape(config: FASConfig, image_hw) -> tuple[int, int]:
+  """Static ``(rows, cols)`` of a candidate's window in an ``image_hw = (H, W)`` image:
+  ``config.window`` clamped to the image (a window as tall / wide as the image holds
+  every pixel of that axis, so the clamp changes no result, only the cost)."""
+  return min(config.window, image_hw[0]), min(config.window, image_hw[1])
 
 
 def window_points(depth, K, v0, u0, window: int):
@@ -315,37 +327,42 @@ def point_image(depth, K):
   return jnp.moveaxis(pts, -1, 0), valid
 
 
-def window_gripper_frame(channels, valid, v0, u0, point, rotation, window: int):
+def window_gripper_frame(channels, valid, v0, u0, point, rotation, window_hw):
   """The window's points in the gripper frame at ``delta = 0``, ``R^T (q - p)``.
 
   Args:
     channels: ``(3, H, W)`` and valid ``(H, W)`` from :func:`point_image`.
     v0, u0: int32 top-left of the window (:func:`window_origin`).
     point: ``(3,)`` contact point ``p``; rotation ``(3, 3)``.
-    window: static window side.
+    window_hw: static ``(rows, cols)`` of the window (:func:`window_shape`).
 
-  Returns: ``(local (window^2, 3), valid (window^2,))``. The rotation is written as
-  broadcast multiply-adds: a ``K = 3`` dot is several times slower on CPU.
+  Returns: ``(local (rows * cols, 3), valid (rows * cols,))``. The rotation is written
+  as broadcast multiply-adds: a ``K = 3`` dot is several times slower on CPU.
   """
-  c = jax.lax.dynamic_slice(channels, (0, v0, u0), (3, window, window)).reshape(3, -1)
-  ok = jax.lax.dynamic_slice(valid, (v0, u0), (window, window)).reshape(-1)
+  rows, cols = window_hw
+  c = jax.lax.dynamic_slice(channels, (0, v0, u0), (3, rows, cols)).reshape(3, -1)
+  ok = jax.lax.dynamic_slice(valid, (v0, u0), (rows, cols)).reshape(-1)
   d = [c[i] - point[i] for i in range(3)]
   local = jnp.stack([d[0] * rotation[0, j] + d[1] * rotation[1, j] + d[2] * rotation[2, j]
                      for j in range(3)], -1)
   return local, ok
 
 
-def _cumsum_blocked(mask):
-  """Inclusive int32 prefix count of a bool ``(P,)`` as a two-level scan (row cumsums
-  of a ``(ceil(P / b), b)`` reshape, ``b = ceil(sqrt(P))``, plus row offsets): the same
-  integers as ``jnp.cumsum``, cheaper on CPU."""
+def prefix_count(mask):
+  """Inclusive int32 prefix count of a bool ``(P,)`` (the integers of
+  ``jnp.cumsum(mask)``), by bit packing: 32 flags per uint32 word, a cumsum over the
+  words' popcounts, and the popcount of each word's lower bits. Elementwise work plus
+  a ``P / 32`` cumsum: several times cheaper on CPU than XLA's cumsum of ``P``."""
   n = mask.shape[0]
-  b = max(1, int(math.ceil(math.sqrt(n))))
-  rows = -(-n // b)
-  a = jnp.pad(mask.astype(jnp.int32), (0, rows * b - n)).reshape(rows, b)
-  row = jnp.cumsum(a, axis=1)
-  off = jnp.cumsum(row[:, -1]) - row[:, -1]
-  return (row + off[:, None]).reshape(-1)[:n]
+  words_n = -(-n // 32)
+  bits = jnp.pad(mask, (0, words_n * 32 - n)).reshape(words_n, 32).astype(jnp.uint32)
+  shift = jnp.arange(32, dtype=jnp.uint32)
+  words = jnp.sum(bits << shift, axis=1, dtype=jnp.uint32)  # distinct bits: the sum is the OR
+  count = jax.lax.population_count(words).astype(jnp.int32)
+  before = jnp.cumsum(count) - count  # flags in earlier words
+  lower = words[:, None] & ((jnp.uint32(1) << shift) - jnp.uint32(1))[None, :]  # bits below k
+  rank = before[:, None] + jax.lax.population_count(lower).astype(jnp.int32)
+  return (rank + bits.astype(jnp.int32)).reshape(-1)[:n]
 
 
 # --------------------------------------------------------------------- hard search
@@ -372,7 +389,7 @@ def compact_search_volume(local, valid, config: FASConfig):
   # stream compaction: the k-th inside point goes to slot k (dropped when k >= m). Only
   # the int32 source index is scattered, every point to a distinct slot (the outside
   # ones to out-of-range slots m + n + i, dropped), then the rows are gathered.
-  rank = _cumsum_blocked(inside) - 1
+  rank = prefix_count(inside) - 1
   i = jnp.arange(n, dtype=jnp.int32)
   slot = jnp.where(inside, rank, m + n + i)
   src = jnp.full((m,), n, jnp.int32).at[slot].set(i, mode="drop", unique_indices=True)
@@ -447,8 +464,7 @@ def fas_candidate(depth, K, point, rotation, config: FASConfig, mask=True, score
   """Hard FAS for ONE candidate (vmap it; :func:`fas` does).
 
   Args:
-    depth: ``(H, W)`` depth image, metres (0 or non-finite = invalid), with
-      ``H, W >= config.window``.
+    depth: ``(H, W)`` depth image, metres (0 or non-finite = invalid).
     K: ``(3, 3)`` its intrinsics.
     point: ``(3,)`` contact point ``p`` (camera frame, m; ``p_z > 0``).
     rotation: ``(3, 3)`` gripper rotation, columns [approach, closing, height].
@@ -469,7 +485,8 @@ def _fas_candidate(channels, valid_image, K, point, rotation, config: FASConfig,
   point = jnp.asarray(point, jnp.float32)
   rotation = jnp.asarray(rotation, jnp.float32)
   v0, u0, covered = window_origin(point, rotation, K, valid_image.shape, config)
-  local, valid = window_gripper_frame(channels, valid_image, v0, u0, point, rotation, config.window)
+  local, valid = window_gripper_frame(channels, valid_image, v0, u0, point, rotation,
+                                      window_shape(config, valid_image.shape))
   if config.max_points > 0:
     local, valid, fits = compact_search_volume(local, valid, config)
     covered = covered & fits
@@ -513,7 +530,7 @@ def fas(depth, K, point, rotation, config: FASConfig, mask=None, score=None) -> 
   Returns: :class:`FASResult` with leading shape ``(N,)``. Jit it with
   ``config`` static (see :func:`fas_jit`).
   """
-  depth = _pad_to_window(jnp.asarray(depth, jnp.float32), config.window)
+  depth = jnp.asarray(depth, jnp.float32)
   n = point.shape[0]
   mask = jnp.ones((n,), bool) if mask is None else mask
   score = jnp.ones((n,), jnp.float32) if score is None else score

@@ -102,6 +102,53 @@ def test_window_covers_every_point_in_any_gripper_box(frames):
   assert checked > 10000
 
 
+def test_window_larger_than_the_image_is_clamped_and_exact():
+  """A 48x64 image with a 64 px window: the window is clamped to 48x64 (every pixel),
+  so every candidate is covered and the result is the brute force's; the image padded
+  with invalid pixels to 64x96 gives the same answer."""
+  hw = (48, 64)
+  depth, K, _ = synthetic_frame(7, hw, default_K(hw, f=60.0))
+  pts, rot, _ = random_candidates(depth, K, 120, seed=8, grid_hw=(12, 16))
+  config = fas.FASConfig(window=64, max_points=1024)
+  assert fas.window_shape(config, hw) == (48, 64)
+  run = lambda d: jax.tree.map(np.asarray, fas.fas_jit(jnp.asarray(d), jnp.asarray(K), jnp.asarray(pts),  # noqa: E731
+                                                       jnp.asarray(rot), config))
+  out = run(depth)
+  assert out.covered.all()
+  valid, width, delta = brute_force_fas(depth, K, pts, rot, config)
+  assert 0 < valid.sum() < len(valid)
+  np.testing.assert_array_equal(out.valid, valid)
+  np.testing.assert_array_equal(out.width, width.astype(np.float32))
+  np.testing.assert_array_equal(out.delta, delta.astype(np.float32))
+  padded = run(np.pad(depth, ((0, 16), (0, 32))))
+  for a, b in zip(out, padded):
+    np.testing.assert_array_equal(a, b)
+
+
+def test_prefix_count_and_compaction_match_numpy():
+  rng = np.random.default_rng(4)
+  for n in (1, 31, 32, 33, 1000):
+    mask = rng.random(n) < rng.uniform(0.05, 0.95)
+    np.testing.assert_array_equal(np.asarray(fas.prefix_count(jnp.asarray(mask))), np.cumsum(mask))
+  # compaction keeps exactly the in-volume points, in order, and flags overflow
+  config = fas.FASConfig(max_points=64)
+  lo, hi = fas.search_box(config)
+  local = rng.uniform(lo - 0.02, hi + 0.02, (500, 3)).astype(np.float32)
+  valid = rng.random(500) < 0.8
+  fits_seen = set()
+  for keep in (500, 60):
+    v = valid & (np.arange(500) < keep)
+    buf, bvalid, fits = (np.asarray(a) for a in fas.compact_search_volume(jnp.asarray(local), jnp.asarray(v), config))
+    inside = v & np.all((local >= (lo - 1e-4).astype(np.float32)) & (local <= (hi + 1e-4).astype(np.float32)), 1)
+    want = local[inside][:64]
+    assert bool(fits) == (inside.sum() <= 64)
+    fits_seen.add(bool(fits))
+    np.testing.assert_array_equal(bvalid, np.arange(64) < len(want))
+    np.testing.assert_array_equal(buf[:len(want)], want)
+    assert np.all(buf[len(want):] == 0)
+  assert fits_seen == {True, False} and inside.sum() > 0
+
+
 def test_search_box_contains_every_box():
   config = fas.FASConfig(corridor_length=0.03, corridor_width=0.07, corridor_height=0.03)
   lo, hi = fas.search_box(config)

@@ -3,7 +3,11 @@
 Prints one JSON object: per image, 1,000 candidates x 10 widths x 5 deltas (the default
 FASConfig), the jitted FAS (compiled; median of --reps runs) against the numpy brute
 force over the full point cloud (tests/test_fas_scenes.py, the test oracle), their
-ratio, the agreement between the two, and the device. With --detector also the
+ratio, the agreement between the two, the fraction of candidates covered by their
+window, the load average and the device. ``--also WINDOW:MAX_POINTS`` (repeatable)
+times other window / buffer sizes against the same reference; all configurations are
+timed round-robin, half of the runs before and half after the reference, so that load
+swings on a shared machine hit them alike. With --detector also the
 end-to-end detector (AVN at the paper's configuration + FAS + NMS) in frames per second
 for batch 1 and --batch (meant for an accelerator).
 
@@ -121,6 +125,9 @@ def main(argv=None):
                   "FASConfig default window)")
   ap.add_argument("--window", type=int, default=0, help="FASConfig.window (0: the default or --min-depth's)")
   ap.add_argument("--max-points", type=int, default=-1, help="FASConfig.max_points (-1: the default)")
+  ap.add_argument("--also", action="append", default=[], metavar="WINDOW:MAX_POINTS",
+                  help="also time FAS with this window / max_points against the same reference "
+                  "run (repeatable)")
   ap.add_argument("--reps", type=int, default=5)
   ap.add_argument("--reference-candidates", type=int, default=0,
                   help="candidates timed with the brute force (0: all); its time is scaled to all")
@@ -156,26 +163,53 @@ def main(argv=None):
   out["loadavg_1_5_15_at_start"] = [round(x, 2) for x in os.getloadavg()]
   args_j = tuple(jnp.asarray(a) for a in (depth, K, pts, rot))
   fn = jax.jit(fas.fas, static_argnames="config")
-  t = time.perf_counter()
-  res = jax.block_until_ready(fn(*args_j, config=cfg))
-  out["fas_first_call_s"] = round(time.perf_counter() - t, 3)
-  fast, fast_all = _median_time(lambda: jax.block_until_ready(fn(*args_j, config=cfg)), args.reps)
-  out["fas_s"] = round(fast, 5)
-  out["fas_runs_s"] = fast_all
+  configs = {"default": cfg}
+  for spec in args.also:  # other window / buffer sizes: same frame, same reference
+    win_s, _, mp_s = spec.partition(":")
+    configs[spec] = fas.FASConfig(window=int(win_s), max_points=int(mp_s or cfg.max_points))
+  results, runs = {}, {name: [] for name in configs}
+  for name, c in configs.items():
+    t = time.perf_counter()
+    results[name] = jax.tree.map(np.asarray, jax.block_until_ready(fn(*args_j, config=c)))
+    if name == "default":
+      out["fas_first_call_s"] = round(time.perf_counter() - t, 3)
   n_ref = args.reference_candidates or args.candidates
+
+  def time_round():  # every config once, interleaved, so load swings hit them alike
+    for name, c in configs.items():
+      t = time.perf_counter()
+      jax.block_until_ready(fn(*args_j, config=c))
+      runs[name].append(time.perf_counter() - t)
+
+  for _ in range((args.reps + 1) // 2):
+    time_round()
   t = time.perf_counter()
   valid, width, delta = brute_force_fas(depth, K, pts[:n_ref], rot[:n_ref], cfg)
   ref = (time.perf_counter() - t) * args.candidates / n_ref
+  for _ in range(args.reps // 2):
+    time_round()
   out["reference_candidates_timed"] = n_ref
   out["reference_s"] = round(ref, 3)
-  out["speedup"] = round(ref / fast, 1)
-  cov = np.asarray(res.covered)[:n_ref]
-  out["covered_fraction"] = round(float(cov.mean()), 4)
-  out["agreement_on_covered"] = float(np.mean(
-    (np.asarray(res.valid)[:n_ref] == valid)[cov]
-    & (np.asarray(res.width)[:n_ref] == width.astype(np.float32))[cov]
-    & (np.asarray(res.delta)[:n_ref] == delta.astype(np.float32))[cov]))
   out["valid_fraction"] = round(float(valid.mean()), 4)
+
+  def summary(name):
+    res = results[name]
+    fast = float(np.median(runs[name]))
+    cov = res.covered[:n_ref]
+    return {
+      "fas_s": round(fast, 5), "fas_runs_s": [round(x, 4) for x in runs[name]],
+      "speedup": round(ref / fast, 1),
+      "covered_fraction": round(float(cov.mean()), 4),  # of the reference's candidates
+      "covered_fraction_all": round(float(res.covered.mean()), 4),
+      "agreement_on_covered": float(np.mean(
+        (res.valid[:n_ref] == valid)[cov] & (res.width[:n_ref] == width.astype(np.float32))[cov]
+        & (res.delta[:n_ref] == delta.astype(np.float32))[cov])),
+      "fas_valid_fraction": round(float(res.valid.mean()), 4),
+    }
+
+  out.update(summary("default"))
+  out["also"] = {name: {"window": c.window, "max_points": c.max_points, **summary(name)}
+                 for name, c in configs.items() if name != "default"}
   out["loadavg_1_5_15_at_end"] = [round(x, 2) for x in os.getloadavg()]
 
   if args.detector:
