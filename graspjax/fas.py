@@ -37,10 +37,9 @@ Neighbourhood. The gripper's volume over the whole search (union over all ``w`` 
 corners contains the projection of every point inside it (a box in front of the camera
 projects into the convex hull of its projected corners). Each candidate reads a fixed
 ``config.window x config.window`` pixel neighbourhood (clamped to the image) placed to
-contain that rectangle;
-when the rectangle does not fit (the candidate is too close to the camera for the
-window, or the box crosses the camera plane) the candidate is marked ``covered=False``
-and rejected. :func:`required_window` gives the window that covers every candidate
+contain that rectangle; when the rectangle does not fit (the candidate is too close to
+the camera for the window, or the box crosses the camera plane) the candidate is
+marked ``covered=False`` and rejected. :func:`required_window` gives the window that covers every candidate
 beyond a given depth. The image is back-projected once (:func:`point_image`) and
 each candidate slices its window from it, rotates it into the gripper frame and
 compacts the points inside the search volume into ``config.max_points`` rows
