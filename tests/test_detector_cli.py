@@ -167,3 +167,28 @@ def test_predict_and_dump_with_a_trained_avn(tmp_path):
                    "--out", str(dump), "--source", "avn", "--checkpoint", str(workdir), "--quiet",
                    *small]) == 0
   assert len(list((dump / "scene_0100" / "realsense").glob("*.npy"))) == 2
+
+
+def test_dump_gt_labels_overrides_rank_candidates_by_friction(tiny_dataset, tmp_path, capsys):
+  """--set labels.value=friction grades the ground-truth AVH, so gt grasps carry their
+  best mu as a score (clip(1.1 - mu, 0.1, 1)) instead of a flat 1; labels.* needs gt."""
+  tables = tmp_path / "tables"
+  assert cli.main(["labels", "build", "--dataset", str(tiny_dataset), "--camera", "realsense",
+                   "--scenes", "100", "--out", str(tables)]) == 0
+  base = ["dump", "--dataset", str(tiny_dataset), "--camera", "realsense", "--scenes", "100",
+          "--tables", str(tables), "--frames", "1", "--image-wh", "128,96", "--quiet",
+          "--set", "num_views=20", "--set", "num_angles=6", *FAST]
+  scores = {}
+  for value in ("binary", "friction"):
+    out = tmp_path / value
+    assert cli.main(base + ["--source", "gt", "--out", str(out), "--set", f"labels.value={value}"]) == 0
+    g = grasps.read_dump(out / "scene_0100" / "realsense" / "0000.npy")
+    assert len(g) > 0
+    scores[value] = g[:, 0]
+    assert json.loads((out / "dump_config.json").read_text())["labels"]["value"] == value
+  np.testing.assert_allclose(scores["binary"], 1.0, atol=1e-5)
+  f = scores["friction"]
+  assert np.all((f >= 0.1 - 1e-5) & (f <= 1.0 + 1e-5)) and f.min() < 0.99
+  capsys.readouterr()
+  rc = cli.main(base + ["--source", "random", "--out", str(tmp_path / "r"), "--set", "labels.value=friction"])
+  assert rc == 2 and "need --source gt" in capsys.readouterr().err

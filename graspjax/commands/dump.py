@@ -52,7 +52,9 @@ def register(sub) -> None:
   p.add_argument("--overwrite", action="store_true", help="recompute frames that already exist")
   p.add_argument("--quiet", action="store_true", help="no progress bar")
   p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                 help="override a DetectorConfig field, e.g. --set top_n=500 --set fas.widths=[0.1]")
+                 help="override a DetectorConfig field, e.g. --set top_n=500 --set fas.widths=[0.1]; "
+                 "with --source gt, labels.K=V sets a LabelConfig field of the ground-truth AVH, e.g. "
+                 "--set labels.value=friction (graded by friction: candidates ranked by their best mu)")
   p.set_defaults(func=run)
 
 
@@ -104,13 +106,17 @@ def run(args) -> int:
     base = dataclasses.replace(base, source=args.source)
     if args.source == "gt":  # only labelled (cell, class) pairs: a GT AVH is 0 elsewhere
       base = dataclasses.replace(base, min_score=GT_MIN_SCORE)
-    cfg = config_lib.apply_overrides(base, args.overrides)
+    label_sets = [o[len("labels."):] for o in args.overrides if o.startswith("labels.")]
+    if label_sets and args.source != "gt":
+      raise InputError(f"--set labels.*: ground-truth AVH settings need --source gt, got {args.source}")
+    cfg = config_lib.apply_overrides(base, [o for o in args.overrides if not o.startswith("labels.")])
     grid = (image_wh[1] // 4, image_wh[0] // 4)
     if args.source == "gt":
       from graspjax import labels
       from graspjax.data import tables
 
-      label_config = labels.LabelConfig(num_views=cfg.num_views, num_angles=cfg.num_angles, grid=grid)
+      label_config = config_lib.apply_overrides(
+        labels.LabelConfig(num_views=cfg.num_views, num_angles=cfg.num_angles, grid=grid), label_sets)
       tables_root = Path(args.tables or Path(args.dataset) / "grasp_tables")
     if args.batch_size < 1:
       raise InputError(f"--batch-size must be >= 1, got {args.batch_size}")
@@ -121,6 +127,8 @@ def run(args) -> int:
   out = Path(args.out)
   record = {"source": args.source, "camera": args.camera, "seed": args.seed, "image_wh": list(image_wh),
             "checkpoint": str(args.checkpoint), "detector": config_lib.to_dict(cfg)}
+  if label_config is not None:
+    record["labels"] = config_lib.to_dict(label_config)
   record_path = out / "dump_config.json"
   if record_path.is_file() and not args.overwrite:
     old = json.loads(record_path.read_text())
