@@ -7,7 +7,7 @@ everything already done):
 2. train a small AVN on its RGB frames (``graspjax train``);
 3. dump grasps for the test scenes (``graspjax dump``) from three candidate sources:
    the AVN's AVH (AVN(RGB)+FAS), random orientations (Random+FAS) and the ground-truth
-   AVH (GT-AVH+FAS, the upper bound);
+   AVH (GT-AVH+FAS, an orientation oracle);
 4. score them with our GraspNet AP evaluator (``graspjax evaluate``);
 5. write ``OUT/report.html``: the AP table, an RGB frame with the predicted grasps drawn
    (and the random candidates' grasps beside it), the predicted AVH heatmap, and the 3D
@@ -200,7 +200,9 @@ def build_report(cfg: DemoConfig, sweep: sweep_lib.Sweep, results: list[dict], s
   notes.append("AP in percent, GraspNet-1Billion metric as implemented by graspjax.evaluation, "
                f"on the synthetic '{cfg.preset}' benchmark's {cfg.camera} test frames. "
                "Random+FAS: random orientations searched by the same FAS; GT-AVH+FAS: the "
-               "ground-truth AVH in place of the network (an upper bound for the AVN).")
+               "ground-truth AVH (binary: labelled orientations, unranked) in place of the "
+               "network: an orientation oracle, not an AP upper bound (AP also scores the "
+               "grasps' order).")
   details = json.dumps({"demo": config_lib.to_dict(cfg),
                         "trials": {r["trial"]: r["metrics"] for r in results}}, indent=2)
   return report.write_report(out / "report.html", "graspjax demo: RGBD-Grasp on the tiny benchmark",

@@ -17,7 +17,8 @@ For one image (network image: its depth, its K, its AVH ``(G_H, G_W, V*A)``):
 Candidate sources (``config.source``; the AVH is an argument either way):
 
 * ``'avn'``: the Angle-View Net's confidences;
-* ``'gt'``: a ground-truth AVH (upper bound of the decoding + FAS stages);
+* ``'gt'``: a ground-truth AVH (an orientation oracle for the decoding + FAS stages;
+  binary labels leave the grasps unranked);
 * ``'random'``: the paper's "Random" ablation: the AVH argument is ignored and replaced
   by uniform noise drawn from ``key``, i.e. random classes at random cells with valid
   depth.

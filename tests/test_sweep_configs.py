@@ -67,7 +67,7 @@ def test_study_overrides_name_real_config_fields(path):
   """Every train./tables./dump. override of every trial is a field of its stage's config."""
   train = pytest.importorskip("graspjax.train", reason="graspjax.train not available")
   from graspjax import config as config_lib
-  from graspjax import detector
+  from graspjax import detector, labels
   from graspjax.data import tables
 
   for scale in ("small", "graspnet"):
@@ -78,4 +78,8 @@ def test_study_overrides_name_real_config_fields(path):
         cfg = config_lib.apply_overrides(train.TrainConfig(), sets + plan.train.spec["set"])
         assert cfg.data.camera == t.experiment.train_camera and cfg.seed == t.experiment.seed
       config_lib.apply_overrides(tables.TableConfig(), t.experiment.tables_set)
-      config_lib.apply_overrides(detector.DetectorConfig(), t.experiment.dump_set)
+      label_sets = [o[len("labels."):] for o in t.experiment.dump_set if o.startswith("labels.")]
+      assert not label_sets or t.experiment.source == "gt"  # dump refuses them otherwise
+      config_lib.apply_overrides(labels.LabelConfig(), label_sets)
+      config_lib.apply_overrides(detector.DetectorConfig(),
+                                 [o for o in t.experiment.dump_set if not o.startswith("labels.")])

@@ -68,10 +68,14 @@ def base(scale: str) -> ExperimentConfig:
 
 
 def methods() -> tuple[AxisValue, ...]:
-  """The paper's main-table rows: AVN(RGB)+FAS, Random+FAS, GT-AVH+FAS (upper bound)."""
+  """The paper's main-table rows: AVN(RGB)+FAS and Random+FAS, plus two ground-truth
+  orientation oracles: GT-AVH+FAS (binary AVH: every labelled (cell, class) with the same
+  score, so the grasps reach the metric in random order) and GT-AVH(mu-ranked)+FAS (AVH
+  graded by the best friction coefficient of each (cell, class): the ranked oracle)."""
   return (AxisValue("AVN(RGB)+FAS", ("source=avn",) + train_set("modality", "rgb")),
           AxisValue("Random+FAS", ("source=random",)),
-          AxisValue("GT-AVH+FAS", ("source=gt",)))
+          AxisValue("GT-AVH+FAS", ("source=gt",)),
+          AxisValue("GT-AVH(mu-ranked)+FAS", ("source=gt", "dump.labels.value=friction")))
 
 
 def camera_values(field: str = "both") -> tuple[AxisValue, ...]:

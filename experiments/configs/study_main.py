@@ -1,4 +1,4 @@
-"""Main table (paper Table I): AVN(RGB)+FAS vs Random+FAS vs GT-AVH+FAS, both cameras.
+"""Main table (paper Table I): AVN(RGB)+FAS vs Random+FAS vs ground-truth AVHs + FAS, both cameras.
 
 AP / AP0.8 / AP0.4 on the seen / similar / novel test splits; each camera's AVN is trained
 and tested on that camera. Random and GT-AVH need no training. Scales: see study_common.py.
@@ -19,8 +19,8 @@ _spec.loader.exec_module(common)
 def get_config(scale: str = "small") -> StudyConfig:
   return StudyConfig(
     name=f"main_{scale}",
-    description="AVN(RGB)+FAS against Random-orientation+FAS and the ground-truth AVH+FAS "
-    "upper bound; AP in percent (GraspNet metric, our evaluator).",
+    description="AVN(RGB)+FAS against Random-orientation+FAS and ground-truth AVHs + FAS "
+    "(binary, and ranked by friction); AP in percent (GraspNet metric, our evaluator).",
     base=common.base(scale),
     axes=(Axis("camera", common.camera_values("both")), Axis("method", common.methods())),
     tables=(
@@ -31,5 +31,7 @@ def get_config(scale: str = "small") -> StudyConfig:
     ),
     paper="Table I of the paper reports RGBD-Grasp (AVN on RGB + FAS) on GraspNet-1Billion "
     "for both cameras, with AP falling from seen to similar to novel objects. The paper has "
-    "no Random+FAS or GT-AVH+FAS rows; they bracket AVN+FAS from below and above.",
+    "no Random+FAS or GT-AVH rows. Random+FAS is the floor; the GT-AVH rows give FAS the "
+    "labelled orientations, unranked (binary) or ranked by friction. They are not AP upper "
+    "bounds: AP also scores the order of the grasps.",
   )
