@@ -42,7 +42,8 @@ def evaluate_run(run: Path, splits, dataset: str = "", tables: str = "", batches
   for split in splits:
     t0 = time.perf_counter()
     it = pipeline.make_eval_iterator(config.data, split, config.labels, mesh=mesh)
-    summary = train.evaluate(state, it, config)
+    # data.labels='store' runs rasterise from a device table store of the split
+    summary = train.evaluate(state, it, config, tables=train.load_label_tables(config, mesh, split))
     if not summary:
       raise ValueError(f"{config.data.dataset}: split {split!r} gave no frames for {run}")
     out.append({"split": split, "seconds": time.perf_counter() - t0, **summary})
