@@ -363,6 +363,7 @@ def config_digest(config: str) -> str | None:
 def plan_trial(trial: ResolvedTrial) -> TrialPlan:
   """The stages of a trial (reads nothing but the train config file, for its digest)."""
   exp = trial.experiment
+  digest = config_digest(exp.train_config)
   dataset = Stage("dataset", {"path": exp.dataset, "preset": exp.dataset_preset,
                               "seed": exp.dataset_seed, "set": list(exp.dataset_set)})
   noisy = None
@@ -390,7 +391,6 @@ def plan_trial(trial: ResolvedTrial) -> TrialPlan:
     train_set += list(exp.train_set)
     spec = {"dataset": dataset.key, "config": exp.train_config, "set": train_set,
             "dataset_field": exp.train_dataset_field}
-    digest = config_digest(exp.train_config)
     if digest is not None:
       spec["config_digest"] = digest
     if exp.train_tables_field:
@@ -400,8 +400,8 @@ def plan_trial(trial: ResolvedTrial) -> TrialPlan:
   like_train = None
   if exp.source != "avn" and exp.candidates_like_train:
     like_train = {"config": exp.train_config, "set": list(exp.train_set)}
-    if config_digest(exp.train_config) is not None:
-      like_train["config_digest"] = config_digest(exp.train_config)
+    if digest is not None:
+      like_train["config_digest"] = digest
   model = train.key if train is not None else (exp.checkpoint if exp.source == "avn" else None)
   splits = [s for s in SPLITS if s in exp.splits]
   dump = Stage("dump", {

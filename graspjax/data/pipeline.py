@@ -298,15 +298,18 @@ def _table_stats(config: PipelineConfig, scenes) -> list[tuple[int, int]]:
   return stats
 
 
-def resolve_max_grasps(config: PipelineConfig, scenes) -> int:
-  """``config.max_grasps`` or the largest table of ``scenes`` rounded up to a power of two."""
+def resolve_max_grasps(config: PipelineConfig, scenes, stats=None) -> int:
+  """``config.max_grasps`` or the largest table of ``scenes`` rounded up to a power of two.
+
+  ``stats``: the scenes' ``_table_stats`` when the caller already read them."""
   if config.max_grasps:
     return config.max_grasps
-  largest = max([1] + [rows for rows, _ in _table_stats(config, scenes)])
+  stats = _table_stats(config, scenes) if stats is None else stats
+  largest = max([1] + [rows for rows, _ in stats])
   return 1 << math.ceil(math.log2(largest))
 
 
-def resolve_max_orientations(config: PipelineConfig, scenes, max_grasps: int) -> int:
+def resolve_max_orientations(config: PipelineConfig, scenes, max_grasps: int, stats=None) -> int:
   """Static orientation-set size for the tables of ``scenes``, or 0 for none.
 
   The bound is the largest ``min(rows, objects x 300 x label angles)`` of the split
@@ -319,7 +322,8 @@ def resolve_max_orientations(config: PipelineConfig, scenes, max_grasps: int) ->
                      f"{config.orientation_set!r}")
   if config.orientation_set == "off":
     return 0
-  bound = max([1] + [b for _, b in _table_stats(config, scenes)])
+  stats = _table_stats(config, scenes) if stats is None else stats
+  bound = max([1] + [b for _, b in stats])
   if config.orientation_set == "auto" and 4 * bound > max_grasps:
     return 0
   return bound
@@ -377,8 +381,9 @@ def _build(config: PipelineConfig, label_config: LabelConfig, split: str, train:
                      f"{pc} JAX processes")
   local_batch = config.batch_size // pc
   scenes, pairs = _scenes_and_frames(config, split)
-  max_grasps = resolve_max_grasps(config, scenes)
-  max_orientations = resolve_max_orientations(config, scenes, max_grasps)
+  stats = _table_stats(config, scenes)  # each table's small fields, read once
+  max_grasps = resolve_max_grasps(config, scenes, stats)
+  max_orientations = resolve_max_orientations(config, scenes, max_grasps, stats)
   valid = None
   if not train:  # pad to whole global batches; padding rows carry valid=False
     total = -(-len(pairs) // config.batch_size) * config.batch_size
@@ -416,8 +421,9 @@ def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None
 
   scenes, _ = _scenes_and_frames(config, split or config.split)
   scenes = sorted(scenes)
-  size = resolve_max_grasps(config, scenes)
-  num_orientations = resolve_max_orientations(config, scenes, size)
+  stats = _table_stats(config, scenes)
+  size = resolve_max_grasps(config, scenes, stats)
+  num_orientations = resolve_max_orientations(config, scenes, size, stats)
   root = config.tables or str(Path(config.dataset) / "grasp_tables")
   with _cpu_context():
     loaded = [tables.load_table(tables.table_path(root, s, config.camera), size,
