@@ -36,11 +36,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspjax import geometry
+from graspjax import geometry, gripper
 
-GRIPPER_HEIGHT = 0.02
-FINGER_WIDTH = 0.01
-DEPTH_BASE = 0.02
+# the metric's gripper (one definition: graspjax.gripper)
+GRIPPER_HEIGHT = gripper.HEIGHT
+FINGER_WIDTH = gripper.FINGER_WIDTH
+DEPTH_BASE = gripper.DEPTH_BASE
 LABEL_DEPTHS = (0.01, 0.02, 0.03, 0.04)
 NUM_VIEWS = 300
 NUM_ANGLES = 12
@@ -72,15 +73,12 @@ def label_rotations() -> np.ndarray:
 
 
 def _in_gripper(x, y, z, width, depth):
-  """Finger/palm membership of gripper-frame coordinates (the official inequalities)."""
-  h = jnp.abs(z) < GRIPPER_HEIGHT / 2
-  half = width / 2
-  along = (x > -DEPTH_BASE) & (x < depth)
-  left = (y > -(half + FINGER_WIDTH)) & (y < -half)
-  right = (y < half + FINGER_WIDTH) & (y > half)
-  palm = (x > -(DEPTH_BASE + FINGER_WIDTH)) & (x < -DEPTH_BASE)
-  palm &= (y > -(half + FINGER_WIDTH)) & (y < half + FINGER_WIDTH)
-  return h & ((along & (left | right)) | palm)
+  """Finger/palm membership of gripper-frame coordinates (the official inequalities, in
+  :mod:`graspjax.gripper`'s per-axis interval form)."""
+  ay = jnp.abs(y)
+  outer = gripper.outer_y(ay, width)
+  fingers = gripper.finger_x(x, depth) & outer & ~gripper.inner_y(ay, width)
+  return gripper.z_slab(z) & (fingers | (gripper.palm_x(x) & outer))
 
 
 @jax.jit

@@ -26,11 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from graspjax.gripper import DEPTH_BASE, FINGER_WIDTH, HEIGHT  # the metric's gripper
 from graspjax.io import atomic_write_bytes
 
-HEIGHT = 0.02
-FINGER_WIDTH = 0.01
-DEPTH_BASE = 0.02
 STUB_LENGTH = 0.04
 
 
