@@ -39,6 +39,7 @@ import multiprocessing
 import os
 import time
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
 from xml.dom import minidom
 from xml.etree.ElementTree import Element, SubElement, tostring
@@ -212,6 +213,36 @@ def _model(spec):
   return _MODEL_CACHE[key]
 
 
+_STABLE_CACHE: dict = {}
+
+
+def _stable(spec):
+  """Stable resting poses of an object (cached per process; deterministic)."""
+  key = (spec.id, spec.seed, spec.family)
+  if key not in _STABLE_CACHE:
+    _STABLE_CACHE[key] = scenes_lib.stable_poses(_model(spec).mesh)
+  return _STABLE_CACHE[key]
+
+
+class _Lazy(Mapping):
+  """A read-only mapping over ``keys`` whose values ``fn(key)`` are computed on access
+  (a scene's pool has many objects; only the chosen few need building)."""
+
+  def __init__(self, keys, fn):
+    self._keys, self._fn = list(keys), fn
+
+  def __getitem__(self, key):
+    if key not in self._keys:
+      raise KeyError(key)
+    return self._fn(key)
+
+  def __iter__(self):
+    return iter(self._keys)
+
+  def __len__(self):
+    return len(self._keys)
+
+
 # ------------------------------------------------------------------------- objects
 
 
@@ -268,8 +299,10 @@ def make_layout(out: Path, cfg: DatasetConfig, seed: int, scene_id: int, pool, s
     return
   t0 = _start()
   by_id = {s.id: s for s in specs}
-  meshes = {i: _model(by_id[i]).mesh for i in pool}
-  scene = scenes_lib.make_scene(scene_id, list(pool), meshes, _rng(seed, scene_id, 1), cfg.scene)
+  meshes = _Lazy(pool, lambda i: _model(by_id[i]).mesh)
+  stable = _Lazy(pool, lambda i: _stable(by_id[i]))
+  scene = scenes_lib.make_scene(scene_id, list(pool), meshes, _rng(seed, scene_id, 1), cfg.scene,
+                                stable=stable)
   d = scene_dir(out, scene_id)
   atomic_write_bytes(
     _layout_path(out, scene_id),

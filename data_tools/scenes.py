@@ -253,6 +253,27 @@ def _convex_hull_2d(points: np.ndarray) -> np.ndarray:
   return np.asarray(lower[:-1] + upper[:-1])
 
 
+def hull_candidates(vertices: np.ndarray, rotation: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+  """Indices of the vertices that can be vertices of the table footprint's 2D hull.
+
+  The footprint of ``vertices @ rotation.T`` under any further yaw about z and shift in
+  the table plane is the same rigid motion of the footprint of ``vertices @
+  rotation.T``, so its hull vertices are among the points within ``tol`` of this
+  footprint's hull boundary (``tol`` >> the 1e-9 rounding of
+  :func:`_convex_hull_2d`). :func:`place_objects` runs the exact hull on these few
+  hundred points instead of all vertices: the same hull, ~100x cheaper.
+  """
+  from scipy.spatial import ConvexHull
+
+  xy = (np.asarray(vertices, np.float64) @ np.asarray(rotation, np.float64).T)[:, :2]
+  try:
+    eq = ConvexHull(xy).equations  # (E, 3): n . p + c <= 0 inside
+  except Exception:  # degenerate (collinear) footprints: keep everything
+    return np.arange(len(xy))
+  inside = -(xy @ eq[:, :2].T + eq[:, 2])  # distance to each edge's line, >= 0 inside
+  return np.nonzero(inside.min(axis=1) < tol)[0]
+
+
 def footprints_overlap(a: np.ndarray, b: np.ndarray, margin: float) -> bool:
   """Whether convex polygons ``a (M, 2)`` and ``b (K, 2)`` come closer than ``margin``.
 
@@ -291,8 +312,12 @@ def place_objects(
   placed, poses, hulls = [], [], []
   for i, mesh in enumerate(meshes):
     transforms, probs = stable[i]
+    candidates = {}
     for _ in range(cfg.max_tries):
-      t = transforms[rng.choice(len(probs), p=probs)].copy()
+      k = int(rng.choice(len(probs), p=probs))
+      if k not in candidates:
+        candidates[k] = hull_candidates(mesh.vertices, transforms[k][:3, :3])
+      t = transforms[k].copy()
       yaw = np.eye(4)
       yaw[:3, :3] = rotation_z(rng.uniform(0.0, 2.0 * np.pi))
       t = yaw @ t
@@ -302,7 +327,7 @@ def place_objects(
       phi = rng.uniform(0.0, 2.0 * np.pi)
       shift = np.array([r * np.cos(phi), r * np.sin(phi)]) - centre
       t[:2, 3] += shift
-      hull = _convex_hull_2d(verts[:, :2] + shift)
+      hull = _convex_hull_2d(verts[candidates[k], :2] + shift)
       if all(not footprints_overlap(hull, h, cfg.margin) for h in hulls):
         placed.append(i)
         poses.append(t)

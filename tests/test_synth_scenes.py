@@ -65,6 +65,28 @@ def test_footprint_overlap_test():
   assert scenes.footprints_overlap(sq, sq + [1.05, 0], 0.1)  # closer than the margin
 
 
+@pytest.mark.parametrize("mesh_id", [0, 1, 2, 3])
+def test_hull_candidates_give_the_full_hull(mesh_id):
+  """The footprint hull from the candidate vertices equals the hull of all vertices
+  (the slow twin) under random stable pose, yaw and shift, exactly."""
+  mesh = {**_meshes(), 3: trimesh.creation.icosphere(3, 0.04).apply_scale((1.0, 0.6, 1.3))}[mesh_id]
+  transforms, _ = scenes.stable_poses(mesh)
+  rng = np.random.default_rng(mesh_id)
+  for t0 in transforms:
+    cand = scenes.hull_candidates(mesh.vertices, t0[:3, :3])
+    assert 3 <= len(cand) <= len(mesh.vertices)
+    if mesh_id >= 2:  # round meshes: most vertices are inside the footprint
+      assert len(cand) < len(mesh.vertices) / 2
+    for _ in range(5):
+      yaw = np.eye(4)
+      yaw[:3, :3] = scenes.rotation_z(rng.uniform(0.0, 2.0 * np.pi))
+      t = yaw @ t0
+      verts = mesh.vertices @ t[:3, :3].T + t[:3, 3]
+      shift = rng.uniform(-0.2, 0.2, 2)
+      full = scenes._convex_hull_2d(verts[:, :2] + shift)
+      np.testing.assert_array_equal(scenes._convex_hull_2d(verts[cand, :2] + shift), full)
+
+
 def test_camera_cap(scene):
   for cam in scenes.CAMERAS:
     t = scene.camera_poses[cam]
