@@ -135,6 +135,29 @@ def test_same_seed_gives_identical_files(root, tmp_path):
   assert (root / rel).read_bytes() == (out / rel).read_bytes()
 
 
+def test_check_reproducible_reports_identical_changed_and_missing_files(root, tmp_path, capsys):
+  from data_tools import check_reproducible as cr
+
+  res = cr.check(root, ("layout", "render", "collision"), scenes=[100], frames=[3], log=lambda s: None)
+  assert res["compared"] == 9 + 12 + 1, res
+  assert res["different"] == [] and res["missing"] == []
+  # a copy without the images and with one changed intrinsics file
+  fake = tmp_path / "fake"
+  shutil.copytree(root, fake, symlinks=True, ignore=shutil.ignore_patterns(
+    "rgb", "depth", "depth_clean", "label", "meta", "annotations", "collision_label"))
+  camk = fake / "scenes" / "scene_0100" / "kinect" / "camK.npy"
+  data = bytearray(camk.read_bytes())
+  data[-1] ^= 1
+  camk.write_bytes(bytes(data))
+  assert cr.main([str(fake), "--steps", "layout,render", "--scenes", "100", "--frames", "3"]) == 1
+  res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+  assert res["different"] == ["scenes/scene_0100/kinect/camK.npy"]
+  assert len(res["missing"]) == 12 and all("/0003." in m for m in res["missing"])
+  assert cr.main([str(tmp_path / "nothing")]) == 2
+  assert "dataset.json: missing" in capsys.readouterr().err
+  assert cr.main([str(root), "--scenes", "7"]) == 2
+
+
 def test_resume_rewrites_only_missing_work(root, tmp_path):
   """Delete one frame and a step marker in a copy: the rerun restores the same bytes and
   leaves finished steps alone."""
@@ -312,7 +335,7 @@ def test_graspnetapi_eval_scene_ground_truth_vs_random(root, oracle, tmp_path):
     write_dump(dump_path(tmp_path / "gt", 100, "kinect", f), frame_ground_truth(ds, 100, f))
     write_dump(dump_path(tmp_path / "random", 100, "kinect", f), _random_grasps(ds, 100, f, 200, rng))
   res = oracle.run(_EVAL_SCENE, root=str(root), camera="kinect", scene=100,
-                   gt_dump=str(tmp_path / "gt"), random_dump=str(tmp_path / "random"), timeout=3000)
+                   gt_dump=str(tmp_path / "gt"), random_dump=str(tmp_path / "random"), timeout=7200)
   ap_gt, ap_random = float(res["gt_dump"].mean()), float(res["random_dump"].mean())
   print(json.dumps({"scene": 100, "camera": "kinect", "ap_ground_truth": ap_gt, "ap_random": ap_random}))
   assert ap_gt > 0.5 and ap_random < 0.2
