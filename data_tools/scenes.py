@@ -260,8 +260,9 @@ def hull_candidates(vertices: np.ndarray, rotation: np.ndarray, tol: float = 1e-
   the table plane is the same rigid motion of the footprint of ``vertices @
   rotation.T``, so its hull vertices are among the points within ``tol`` of this
   footprint's hull boundary (``tol`` >> the 1e-9 rounding of
-  :func:`_convex_hull_2d`). :func:`place_objects` runs the exact hull on these few
-  hundred points instead of all vertices: the same hull, ~100x cheaper.
+  :func:`_convex_hull_2d`). :func:`place_objects` runs the exact (pure Python) hull
+  on these few hundred points instead of the tens of thousands of vertices: the same
+  hull (tests/test_synth_scenes.py), without the per-try cost that dominated layouts.
   """
   from scipy.spatial import ConvexHull
 
