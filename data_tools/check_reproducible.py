@@ -87,13 +87,19 @@ def check(root, steps=("layout",), scenes=None, frames=(0,), objects=(), log=pri
       raise ValueError(f"{root / 'dataset.json'}: scene {sid} is not in this dataset "
                        f"(scenes {cfg.scene_ids()})")
   by_id = {s.id: s for s in specs}
+  if "object" in steps and not objects:
+    raise ValueError("check_reproducible: --steps object needs the model ids to rebuild (--objects 0,1)")
   for oid in objects:
     if oid not in by_id:
       raise ValueError(f"{root / 'dataset.json'}: object {oid} is not in this dataset's catalogue")
+  if "collision" in steps and not (root / "grasp_label").is_dir():
+    raise FileNotFoundError(f"{root / 'grasp_label'}: missing (the collision step reads the "
+                            "dataset's grasp labels)")
   result = {"compared": 0, "different": [], "missing": []}
   t0 = time.time()
 
   def compare(out: Path, files: list[str], what: str) -> None:
+    """Compare ``root / rel`` with the regenerated ``out / rel`` for every ``rel``."""
     bad = 0
     for rel in files:
       a, b = root / rel, out / rel
@@ -112,23 +118,11 @@ def check(root, steps=("layout",), scenes=None, frames=(0,), objects=(), log=pri
     # later steps read the dataset's own grasp labels (not regenerated unless asked)
     (out / "grasp_label").symlink_to((root / "grasp_label").resolve(), target_is_directory=True)
     for oid in objects if "object" in steps else ():
-      spec = by_id[oid]
-      obj_out = out / "objects"
-      md.make_object(obj_out, cfg, seed, spec)
+      obj_out = out / "objects"  # its own grasp_label/, beside the linked one
+      md.make_object(obj_out, cfg, seed, by_id[oid])
       files = [f"models/{oid:03d}/{n}" for n in ("nontextured.ply", "textured.obj", "textured.sdf")]
-      files.append(f"grasp_label/{oid:03d}_labels.npz")
-      bad_before = len(result["different"]) + len(result["missing"])
-      for rel in files:
-        a = root / rel
-        if not a.is_file():
-          result["missing"].append(rel)
-          continue
-        result["compared"] += 1
-        if a.read_bytes() != (obj_out / rel).read_bytes():
-          result["different"].append(rel)
-      bad = len(result["different"]) + len(result["missing"]) - bad_before
-      log(f"object {oid:03d}: {len(files) - bad}/{len(files)} files identical")
-    for sid in scene_ids:
+      compare(obj_out, files + [f"grasp_label/{oid:03d}_labels.npz"], f"object {oid:03d}")
+    for sid in scene_ids if {"layout", "render", "collision"} & set(steps) else ():
       md.make_layout(out, cfg, seed, sid, pools[sid], specs)
       if "layout" in steps:
         compare(out, _layout_files(cfg, sid), f"scene {sid} layout")

@@ -1,7 +1,7 @@
 """Where do a dump's grasps sit: the share of grasp points that project onto an object.
 
-For every ``.npy`` of a prediction dump (``DUMP/scene_XXXX/<camera>/FFFF.npy``, the
-official layout), projects each grasp's translation with the scene's ``camK`` and looks
+For every frame file of a prediction dump (``DUMP/scene_XXXX/<camera>/FFFF.npy``, the
+official layout that ``graspjax dump`` writes), projects each grasp's translation with the scene's ``camK`` and looks
 it up in the frame's segmentation (``label/FFFF.png``): an object pixel (label > 0), or
 the table / background. A detector whose grasps miss the objects shows up here before
 the metric calls them empty.
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,11 +21,14 @@ import numpy as np
 
 def on_object(dataset, dump: Path, camera: str) -> dict:
   """``{"grasps": n, "on_object": k, "outside_image": m, "frames": f}`` of one dump."""
+  from graspjax.geometry import project
   from graspjax.grasps import read_dump
 
   files = sorted(dump.glob(f"scene_*/{camera}/*.npy"))
   if not files:
-    raise FileNotFoundError(f"{dump}: no scene_XXXX/{camera}/*.npy dump files")
+    raise FileNotFoundError(
+      f"{dump}: no scene_XXXX/{camera}/FFFF.npy files; pass the folder `graspjax dump --out` "
+      f"wrote, and the camera it was dumped for (--camera)")
   n = k = out = 0
   for f in files:
     scene, frame = int(f.parent.parent.name.split("_")[1]), int(f.stem)
@@ -33,12 +37,10 @@ def on_object(dataset, dump: Path, camera: str) -> dict:
       continue
     K = dataset.camK(scene)
     label = dataset.label(scene, frame)
-    t = g[:, 13:16].astype(np.float64)
-    z = np.where(t[:, 2] > 0, t[:, 2], np.nan)
-    with np.errstate(invalid="ignore"):
-      u = np.round(K[0, 0] * t[:, 0] / z + K[0, 2])
-      v = np.round(K[1, 1] * t[:, 1] / z + K[1, 2])
-    inside = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < label.shape[1]) & (v >= 0) & (v < label.shape[0])
+    t = g[:, 13:16]
+    u, v = np.round(np.asarray(project(t, K))).T
+    inside = ((t[:, 2] > 0) & np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < label.shape[1])
+              & (v >= 0) & (v < label.shape[0]))
     k += int(np.sum(label[v[inside].astype(int), u[inside].astype(int)] > 0))
     out += int(np.sum(~inside))
     n += len(g)
@@ -54,9 +56,13 @@ def main() -> int:
   args = ap.parse_args()
   from graspjax.data.graspnet import GraspNetDataset
 
-  ds = GraspNetDataset(args.dataset, args.camera)
-  for d in args.dumps:
-    print(json.dumps({"dump": str(d), **on_object(ds, d, args.camera)}))
+  try:
+    ds = GraspNetDataset(args.dataset, args.camera)
+    for d in args.dumps:
+      print(json.dumps({"dump": str(d), **on_object(ds, d, args.camera)}))
+  except (FileNotFoundError, ValueError) as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
   return 0
 
 

@@ -1,8 +1,8 @@
 """Do a dataset's grasp labels agree with the official force-closure test?
 
-For every object of a generated dataset (``graspjax make-dataset``), samples labelled
-grasps (``--fc`` with force closure, ``score > 0``, and ``--neg`` tested without it,
-``score == -1``; self-collision-free both) from ``grasp_label/XXX_labels.npz`` and
+For every object of a generated dataset (``graspjax make-dataset``), samples
+self-collision-free labelled grasps from ``grasp_label/XXX_labels.npz`` (``--fc`` in
+force closure, ``score > 0``, and ``--neg`` without it, ``score == -1``) and
 recomputes their friction coefficient with graspnetAPI's dex-net code
 (``eval_utils.get_grasp_score`` on the dataset's own ``textured.obj`` /
 ``textured.sdf``, the grasp built exactly as ``eval_utils.collision_detection`` builds
@@ -38,7 +38,7 @@ def main() -> int:
   args = ap.parse_args()
 
   from conftest import Oracle, find_oracle_python
-  from test_synth_grasp_labels import ORACLE_LABELS
+  from test_synth_grasp_labels import ORACLE_LABELS, _sample
 
   from data_tools import grasp_labels as GL
   from graspjax.io import atomic_write_bytes
@@ -66,10 +66,8 @@ def main() -> int:
     with np.load(path) as f:
       labels = {k: f[k] for k in ("points", "offsets", "scores", "collision")}
     free = ~labels["collision"]
-    picks = []
-    for mask, k in (((labels["scores"] > 0) & free, args.fc), ((labels["scores"] == -1) & free, args.neg)):
-      idx = np.argwhere(mask)
-      picks.append(idx[rng.choice(len(idx), size=min(k, len(idx)), replace=False)])
+    picks = [_sample(labels, (labels["scores"] > 0) & free, args.fc, rng),
+             _sample(labels, (labels["scores"] == -1) & free, args.neg, rng)]
     g = GL.label_grasps(labels, np.concatenate(picks))
     name = f"obj{oid}"
     names.append(name)
