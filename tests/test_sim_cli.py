@@ -268,3 +268,79 @@ def test_worker_processes_give_the_same_outcomes(box_setup):
         np.testing.assert_array_equal(a[k], b[k])
   pool = json.loads((tmp / "pool" / "summary.json").read_text())
   assert pool["engine_workers"] == 2 and pool["attempts"] == 6 and pool["successes"] == 2
+
+
+def test_top_k_ranks_and_sim_success_at_k(box_setup):
+  """Scores 0.9 / 0.5 / 0.7: NMS drops row 2 (row 0's pose, lower score), so row 0 (the
+  good grasp) ranks 0 and row 1 (mid-air) ranks 1. sim-success@1 is 1, @5 is 1/5 (the
+  three missing grasps count as failures); the summary reports @K of both frames."""
+  from graspjax.sim import success as success_lib
+
+  root, dump, tmp, to_world = box_setup
+  rows = world_rows(GRASPS)
+  rows[:, 0] = [0.9, 0.5, 0.7]
+  for f, T in to_world.items():
+    grasps_lib.write_dump(grasps_lib.dump_path(dump, 0, "kinect", f), to_camera(rows, T))
+  out = tmp / "top5"
+  assert simulate(root, dump, out, "--scenes", "0", "--top-k", "5") == 0
+  for f in range(2):
+    with np.load(run_lib.frame_path(out, 0, "kinect", f)) as z:
+      assert z["rank"].tolist() == [0, 1, -1]
+      assert z["reason"].tolist() == ["ok", "empty", "skipped"]
+  summary = json.loads((out / "summary.json").read_text())
+  assert summary["per_image_success_at_k"] == [[0.2, 0.2]]
+  assert summary["success_at_k"]["success_at_k"] == pytest.approx(20.0)
+  assert summary["success_at_k"]["per_split"] == {"other": pytest.approx(20.0)}
+  for k, value in ((1, 1.0), (2, 0.5), (5, 0.2)):
+    np.testing.assert_allclose(success_lib.read_success_at_k(out, [0], [0, 1], "kinect", k),
+                               [[value, value]])
+  with pytest.raises(ValueError, match="needs simulate --top-k >= 6"):
+    success_lib.read_success_at_k(out, [0], [0, 1], "kinect", 6)
+  assert simulate(root, dump, tmp / "all", "--scenes", "0", "--frames", "1") == 0
+  with np.load(run_lib.frame_path(tmp / "all", 0, "kinect", 0)) as z:
+    assert z["rank"].tolist() == [-1, -1, -1]  # every row attempted, none ranked
+  with pytest.raises(ValueError, match="the run attempted the top 0"):
+    success_lib.read_success_at_k(tmp / "all", [0], [0], "kinect", 1)
+
+
+def test_sim_rank_script_reports_sim_success_beside_ap_and_the_rank_correlation(box_setup):
+  """experiments/sim_rank.py on three dumps of the box scene: the good grasp ranked first
+  (A), ranked second (B), absent (C). sim@1 is 100 / 0 / 0 and sim@2 50 / 50 / 0; with
+  AP given as 3 / 2 / 1 the correlations are those of scipy on those numbers."""
+  import importlib.util
+
+  from scipy import stats
+
+  root, dump, tmp, to_world = box_setup
+  spec = importlib.util.spec_from_file_location(
+    "sim_rank", Path(__file__).resolve().parents[1] / "experiments" / "sim_rank.py")
+  sim_rank = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(sim_rank)
+  good, air = GRASPS[0], GRASPS[1]
+  cases = {"A": ([good, air], [0.9, 0.5]), "B": ([good, air], [0.5, 0.9]), "C": ([air], [0.9])}
+  args = []
+  for label, (grasps, scores) in cases.items():
+    rows = world_rows(grasps)
+    rows[:, 0] = scores
+    for f, T in to_world.items():
+      grasps_lib.write_dump(grasps_lib.dump_path(tmp / label, 0, "kinect", f), to_camera(rows, T))
+    args += ["--method", label, str(tmp / label), {"A": "3", "B": "2", "C": "1"}[label]]
+  out = tmp / "rank"
+  common = ["--dataset", str(root), "--camera", "kinect", "--scenes", "0", "--top-k", "2",
+            "--k", "1,2", "--friction", "0.4", "--out", str(out), *args]
+  assert sim_rank.main(common) == 0
+  report = json.loads((out / "sim_rank.json").read_text())
+  at = {m["label"]: {k: m["sim"]["0.4"][k]["success_at_k"] for k in ("1", "2")}
+        for m in report["methods"]}
+  assert at == {"A": {"1": 100.0, "2": 50.0}, "B": {"1": 0.0, "2": 50.0}, "C": {"1": 0.0, "2": 0.0}}
+  corr = {c["k"]: c for c in report["correlations"] if c["ap"] == "AP"}
+  for k in (1, 2):
+    ys = [at[m][str(k)] for m in "ABC"]
+    assert corr[k]["spearman"] == pytest.approx(stats.spearmanr([3, 2, 1], ys).statistic)
+    assert corr[k]["kendall"] == pytest.approx(stats.kendalltau([3, 2, 1], ys).statistic)
+  text = (out / "sim_rank.md").read_text()
+  assert "| A | 3.0 | n/a | n/a | 100.0 [100.0, 100.0] | 50.0 [50.0, 50.0] |" in text
+  # a rerun reuses the simulations it finds
+  mtime = (out / "m0" / "sim_mu0.4" / "summary.json").stat().st_mtime_ns
+  assert sim_rank.main(common) == 0
+  assert (out / "m0" / "sim_mu0.4" / "summary.json").stat().st_mtime_ns == mtime

@@ -64,6 +64,11 @@ def run(args) -> int:
         + (f" ({100 * rate:.1f}%)" if rate is not None else "")
         + f", friction {cfg.friction}, {summary['seconds']:.1f} s "
         f"({summary['attempts_per_second'] or 0:.1f} attempts/s)")
+  if args.top_k:
+    at_k = summary["success_at_k"]
+    lo, hi = at_k["interval"]
+    print(f"sim-success@{args.top_k}: {at_k['success_at_k']:.1f}% (95% interval {lo:.1f}-{hi:.1f}, "
+          f"{at_k['images']} images; missing grasps count as failures)")
   print("reasons: " + ", ".join(f"{k} {v}" for k, v in summary["reasons"].items() if v))
   print(f"wrote {Path(args.out) / 'summary.json'}")
   return 0

@@ -11,8 +11,11 @@ Outputs (:func:`simulate` with ``out``):
   ``reason`` str ``(N,)`` (:data:`graspjax.sim.attempt.REASONS`), one entry per row of the
   dump file in its row order (a placeholder file, an image without grasps, has
   ``N = 0``), plus ``attempted`` bool ``(N,)``, ``object`` int ``(N,)`` (scene index of
-  the object lifted, -1 none) and ``rise`` float ``(N,)`` (m);
-* ``OUT/summary.json``: the settings, counts per reason, success rates, time (``seconds``
+  the object lifted, -1 none), ``rise`` float ``(N,)`` (m) and ``rank`` int ``(N,)``
+  (with ``top_k``: the row's place in the metric's order, 0 = best scored; -1 for rows not
+  among the top ``top_k`` and for every row of a run without it);
+* ``OUT/summary.json``: the settings, counts per reason, success rates (with ``top_k``
+  also sim-success@K per image, :mod:`graspjax.sim.success`), time (``seconds``
   of wall time; ``build_seconds`` and ``attempt_seconds`` summed over scenes) and
   ``attempts_per_second`` (attempts over the time spent attempting, per process).
 
@@ -126,9 +129,11 @@ class FrameResult:
   attempted: np.ndarray  # bool (N,)
   object: np.ndarray  # int (N,)
   rise: np.ndarray  # float (N,)
+  rank: np.ndarray  # int (N,): place in the metric's top-k order, -1 not ranked
 
 
-def simulate_rows(scene, camera_to_world, rows, attempt_mask=None, progress=None) -> FrameResult:
+def simulate_rows(scene, camera_to_world, rows, attempt_mask=None, progress=None,
+                  order=None) -> FrameResult:
   """Execute the rows of one frame (each from the scene's fresh state).
 
   Args:
@@ -138,15 +143,23 @@ def simulate_rows(scene, camera_to_world, rows, attempt_mask=None, progress=None
     attempt_mask: bool ``(N,)``, rows to attempt (default all); the others are
       ``skipped``.
     progress: optional tqdm bar, advanced once per attempt.
+    order: int ``(M,)`` row indices best first (:func:`top_k_rows`): only these are
+      attempted (``attempt_mask`` is then ignored) and ``rank[order[i]] = i``.
 
   Returns: :class:`FrameResult`.
   """
   rows = np.asarray(rows, np.float64).reshape(-1, 17)
   n = len(rows)
-  mask = np.ones(n, bool) if attempt_mask is None else np.asarray(attempt_mask, bool)
+  rank = np.full(n, -1, np.int64)
+  if order is not None:
+    order = np.asarray(order, np.int64).reshape(-1)
+    rank[order] = np.arange(len(order))
+    mask = rank >= 0
+  else:
+    mask = np.ones(n, bool) if attempt_mask is None else np.asarray(attempt_mask, bool)
   R, t = attempt_lib.grasp_to_world(rows, camera_to_world)
   out = FrameResult(np.zeros(n, bool), np.full(n, "skipped", dtype="<U16"), mask.copy(),
-                    np.full(n, -1, np.int64), np.zeros(n))
+                    np.full(n, -1, np.int64), np.zeros(n), rank)
   for i in np.flatnonzero(mask):
     o = attempt_lib.execute(scene, R[i], t[i], rows[i, 1], rows[i, 3])
     out.success[i], out.reason[i] = o.success, o.reason
@@ -168,7 +181,8 @@ def write_frame(path, result: FrameResult) -> Path:
   path = Path(path)
   with atomic_open(path, "wb") as f:
     np.savez(f, success=result.success, reason=result.reason.astype("<U16"),
-             attempted=result.attempted, object=result.object, rise=result.rise)
+             attempted=result.attempted, object=result.object, rise=result.rise,
+             rank=result.rank)
   return path
 
 
@@ -182,8 +196,10 @@ def simulate_scene(dataset, dump, scene: int, frames: Sequence[int],
   ``OUT/scene_XXXX/<camera>/NNNN.npz`` written when ``out`` is given.
 
   Returns: ``{'reasons': {reason: count}, 'attempts', 'successes', 'build_seconds',
-  'attempt_seconds'}``.
+  'attempt_seconds', 'success_at_k'}`` (the last: per frame sim-success@``top_k``,
+  :func:`graspjax.sim.success.image_success_at_k`; empty without ``top_k``).
   """
+  from graspjax.sim import success as success_lib  # noqa: PLC0415
   from graspjax.evaluation import evaluator as ev  # noqa: PLC0415
 
   frames = [int(f) for f in frames]
@@ -194,6 +210,7 @@ def simulate_scene(dataset, dump, scene: int, frames: Sequence[int],
   build_seconds = time.perf_counter() - start
   attempt_seconds = 0.0
   ok = tried = 0
+  at_k = []
   for f in frames:
     ids, poses = dataset.object_poses(scene, f)
     if list(ids) != list(sim.object_ids):
@@ -203,13 +220,12 @@ def simulate_scene(dataset, dump, scene: int, frames: Sequence[int],
     cam_to_world = scene_lib.frame_to_world(dataset, scene, f)
     sim.set_object_poses(cam_to_world @ np.asarray(poses, np.float64))
     rows = read_frame_grasps(dump, scene, dataset.camera, f)
-    mask = None
-    if top_k:
-      mask = np.zeros(len(rows), bool)
-      mask[top_k_rows(rows, models, ev.read_poses(dataset, scene, f)[1], top_k)] = True
+    order = top_k_rows(rows, models, ev.read_poses(dataset, scene, f)[1], top_k) if top_k else None
     t0 = time.perf_counter()
-    res = simulate_rows(sim, cam_to_world, rows, mask, bar)
+    res = simulate_rows(sim, cam_to_world, rows, progress=bar, order=order)
     attempt_seconds += time.perf_counter() - t0
+    if top_k:
+      at_k.append(success_lib.image_success_at_k(res.success, res.rank, top_k))
     for r in res.reason.tolist():
       counts[r] += 1
     ok += int(res.success.sum())
@@ -217,7 +233,8 @@ def simulate_scene(dataset, dump, scene: int, frames: Sequence[int],
     if out is not None:
       write_frame(frame_path(out, scene, dataset.camera, f), res)
   return {"reasons": counts, "attempts": tried, "successes": ok,
-          "build_seconds": build_seconds, "attempt_seconds": attempt_seconds}
+          "build_seconds": build_seconds, "attempt_seconds": attempt_seconds,
+          "success_at_k": at_k}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -306,6 +323,12 @@ def simulate(dataset, dump, scenes: Sequence[int], frames: Sequence[int],
     "engine_workers": engine.workers,
     "config": dataclasses.asdict(cfg),
   }
+  if top_k:
+    from graspjax.sim import success as success_lib  # noqa: PLC0415
+
+    values = np.asarray([x["success_at_k"] for x in results], np.float64)
+    summary["success_at_k"] = success_lib.summarise(values, scenes, frames)
+    summary["per_image_success_at_k"] = values.tolist()
   if out is not None:
     from graspjax.io import atomic_write_text  # noqa: PLC0415
 
