@@ -8,8 +8,11 @@ every axis value is a tuple of dotted overrides:
 * ``train.KEY=VALUE`` overrides a field of the train stage's TrainConfig, ``tables.`` of
   the grasp tables' TableConfig, ``dump.`` of the dump's DetectorConfig (``dump.labels.``
   of its ground-truth LabelConfig) and ``evaluate.`` of the evaluator's EvalConfig;
+* ``noise.KEY=VALUE`` overrides a field of the test-depth noise model
+  (:class:`graspjax.sweep.noise.DepthNoise`, e.g. ``noise.kind=correlated``);
 * any other ``KEY=VALUE`` sets a typed field of :class:`ExperimentConfig`
-  (``source=random``, ``test_camera=kinect``, ``test_depth_noise=0.005``).
+  (``source=random``, ``test_camera=kinect``, ``test_depth_noise=0.005``,
+  ``noise_on=fas``).
 
 :mod:`graspjax.sweep.stages` turns a resolved trial into stages.
 """
@@ -22,6 +25,7 @@ import os
 from typing import Iterable, Literal
 
 from graspjax import config as config_lib
+from graspjax.sweep.noise import DepthNoise
 
 SPLITS = ("seen", "similar", "novel")
 METRICS = ("AP", "AP0.8", "AP0.4")
@@ -81,6 +85,16 @@ class ExperimentConfig:
   """Std (metres) of Gaussian noise added to every valid test depth pixel (0 = none)."""
   noise_seed: int = 0
   """Seed of the depth noise (the same noise for every trial at one level)."""
+  noise_set: tuple[str, ...] = ()
+  """Overrides of the test-depth noise model, a :class:`graspjax.sweep.noise.DepthNoise`
+  whose ``sigma`` starts at ``test_depth_noise`` (``noise.K=V`` appends: ``noise.kind=z2``,
+  ``noise.b=0.032``, ``noise.kind=holes``, ``noise.edge_drop=0.5``, ...). The noise is on
+  when the resolved model changes depth (:meth:`DepthNoise.active`)."""
+  noise_on: Literal["both", "network", "fas"] = "both"
+  """Which reads of the dump see the noisy test depth: ``both`` (the network input and FAS,
+  the original study), ``network`` (the network input only; FAS and its cell depths read
+  the clean depth) or ``fas`` (FAS and its cell depths only; the network sees the clean
+  frame). The evaluation always scores against the clean dataset."""
   dump_set: tuple[str, ...] = ()
   """Overrides of the dump's DetectorConfig (``labels.K=V``: the ground-truth AVH's
   LabelConfig; ``dump.K=V`` appends)."""
@@ -179,7 +193,8 @@ class ResolvedTrial:
   overrides: tuple[str, ...]
 
 
-_STAGE_PREFIXES = {"tables.": "tables_set", "train.": "train_set", "dump.": "dump_set", "evaluate.": "evaluate_set"}
+_STAGE_PREFIXES = {"tables.": "tables_set", "train.": "train_set", "dump.": "dump_set",
+                   "evaluate.": "evaluate_set", "noise.": "noise_set"}
 
 
 def apply_experiment_overrides(exp: ExperimentConfig, overrides: Iterable[str]) -> ExperimentConfig:
@@ -194,6 +209,20 @@ def apply_experiment_overrides(exp: ExperimentConfig, overrides: Iterable[str]) 
     else:
       exp = config_lib.apply_overrides(exp, [item])
   return exp
+
+
+def resolve_noise(exp: ExperimentConfig, where: str = "noise") -> DepthNoise | None:
+  """The test-depth noise model of ``exp`` (``DepthNoise(sigma=test_depth_noise)`` with
+  ``noise_set`` applied), or None when it changes no depth. Raises :class:`SweepError`
+  naming ``where`` and the field for a bad override or value."""
+  if exp.test_depth_noise < 0:
+    raise SweepError(f"{where}: test_depth_noise must be >= 0, got {exp.test_depth_noise}")
+  try:
+    model = config_lib.apply_overrides(DepthNoise(sigma=float(exp.test_depth_noise)), exp.noise_set)
+  except config_lib.ConfigError as e:
+    raise SweepError(f"{where}: noise settings: {e}") from e
+  model.validate(f"{where}: noise")
+  return model if model.active() else None
 
 
 def _safe_name(text: str) -> str:
@@ -238,8 +267,11 @@ def expand_trials(study: StudyConfig, overrides: Iterable[str] = ()) -> list[Res
     for s in exp.splits:
       if s not in SPLITS:
         raise SweepError(f"trial {t.name!r}: unknown split {s!r}; expected one of {SPLITS}")
-    if exp.test_depth_noise < 0:
-      raise SweepError(f"trial {t.name!r}: test_depth_noise must be >= 0, got {exp.test_depth_noise}")
+    noise = resolve_noise(exp, f"trial {t.name!r}")
+    if noise is not None and exp.noise_on != "both" and exp.source not in inference.DETECTOR_SOURCES:
+      raise SweepError(f"trial {t.name!r}: noise_on={exp.noise_on} splits the network input from "
+                       f"FAS; source {exp.source!r} runs no FAS (expected one of "
+                       f"{list(inference.DETECTOR_SOURCES)})")
     out.append(ResolvedTrial(t.name, exp, t.labels, tuple(overrides) + tuple(t.overrides)))
   return out
 

@@ -3,10 +3,17 @@
 A trial expands into
 
 ``dataset`` (reuse, or build a synthetic preset) -> ``noisy`` (a copy of the test depth
-with Gaussian noise, only when ``test_depth_noise > 0``) -> ``tables`` (per-scene grasp
-tables of the train camera, and of the test camera for ``source='gt'``) -> ``train``
+with noise, only when the trial's noise model changes depth: ``test_depth_noise > 0`` or a
+structured model of ``noise.*``, :mod:`.noise`) -> ``tables`` (per-scene grasp tables of
+the train camera, and of the test camera for ``source='gt'``) -> ``train``
 (``source='avn'`` without a given checkpoint) -> ``dump`` -> ``evaluate`` (one dump and
 one evaluation for all the trial's test splits).
+
+The dump reads two datasets: the network input (``DumpStage.dataset``) and the depth that
+FAS searches (``DumpStage.search_dataset``; None = the same). ``noise_on`` says which of
+them is the noisy copy: ``both`` (network = noisy, no separate search dataset: the
+original study's stages and keys), ``network`` (network = noisy, search = clean) or
+``fas`` (network = clean, search = noisy). The evaluation always reads the clean dataset.
 
 Every stage holds resolved config dataclasses (a TrainConfig, a DumpConfig, an
 EvalConfig, ...), not command-line strings, and calls the library in process through a
@@ -27,7 +34,7 @@ from typing import Any, Callable, ClassVar
 
 from graspjax import config as config_lib
 from graspjax.sweep import keys as keys_lib
-from graspjax.sweep.schema import SPLITS, ResolvedTrial, SweepError
+from graspjax.sweep.schema import SPLITS, ResolvedTrial, SweepError, resolve_noise
 
 # dotted fields of a train config the train stage fills in (paths are not in the key)
 TRAIN_DATASET, TRAIN_TABLES, TRAIN_CAMERA, TRAIN_SEED = "data.dataset", "data.tables", "data.camera", "seed"
@@ -110,7 +117,10 @@ class Stage:
 
 @dataclasses.dataclass(frozen=True)
 class NoisyStage(Stage):
-  """A copy of the dataset whose test depth carries Gaussian noise (:mod:`.noise`)."""
+  """A copy of the dataset whose test depth carries noise (:mod:`.noise`): i.i.d. Gaussian
+  of std ``sigma`` metres, or the structured model ``noise`` (a
+  :class:`graspjax.sweep.noise.DepthNoise` of another kind than ``iid``; its
+  :meth:`~graspjax.sweep.noise.DepthNoise.params` enter the key, ``sigma`` is then 0)."""
 
   kind: ClassVar[str] = "noisy"
   dataset: DatasetRef
@@ -120,10 +130,20 @@ class NoisyStage(Stage):
   seed: int
   frames: int = 0
   frame_stride: int = 1
+  noise: Any = None  # graspjax.sweep.noise.DepthNoise | None (None: iid of `sigma`)
 
   def config(self):
-    return {"camera": self.camera, "splits": sorted(self.splits), "sigma": self.sigma,
-            "seed": self.seed, "frames": self.frames, "frame_stride": self.frame_stride}
+    out = {"camera": self.camera, "splits": sorted(self.splits), "sigma": self.sigma,
+           "seed": self.seed, "frames": self.frames, "frame_stride": self.frame_stride}
+    if self.noise is not None:  # absent for iid noise: the original study's keys
+      out["noise"] = self.noise.params()
+    return out
+
+  def model(self):
+    """The :class:`graspjax.sweep.noise.DepthNoise` this stage writes."""
+    from graspjax.sweep.noise import DepthNoise  # noqa: PLC0415
+
+    return self.noise if self.noise is not None else DepthNoise("iid", sigma=self.sigma)
 
   def inputs(self):
     return {"dataset": self.dataset.digest}
@@ -136,7 +156,7 @@ class NoisyStage(Stage):
 
     return add_depth_noise(Path(self.dataset.path), self.output(ctx), self.camera, self.splits,
                            self.sigma, self.seed, progress=ctx.progress, frames=self.frames,
-                           frame_stride=self.frame_stride)
+                           frame_stride=self.frame_stride, model=self.model())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,9 +216,23 @@ class TrainStage(Stage):
     return ctx.backend.train(self.resolved(ctx), self.output(ctx))
 
 
+def _dataset_input(dataset: "DatasetRef | Stage"):
+  """What a key hashes for a dataset a stage reads: a stage (its key) or a digest."""
+  return dataset if isinstance(dataset, Stage) else dataset.digest
+
+
+def _dataset_path(dataset: "DatasetRef | Stage", ctx: Context) -> Path:
+  return dataset.output(ctx) if isinstance(dataset, Stage) else Path(dataset.path)
+
+
 @dataclasses.dataclass(frozen=True)
 class DumpStage(Stage):
-  """Dump grasps for every frame of the test splits (:func:`graspjax.inference.dump`)."""
+  """Dump grasps for every frame of the test splits (:func:`graspjax.inference.dump`).
+
+  ``dataset`` feeds the network (and the frames dumped); ``search_dataset``, when given,
+  is where the depth that FAS searches and the cell depths come from (the decomposition of
+  the noise study: a clean copy beside a noisy one). Without it the key is the one of a
+  dump that reads one dataset."""
 
   kind: ClassVar[str] = "dump"
   dataset: DatasetRef | NoisyStage
@@ -209,12 +243,16 @@ class DumpStage(Stage):
   """An existing training workdir (instead of ``model``); its config.json and newest
   checkpoint step are hashed."""
   tables: TablesStage | None = None
+  search_dataset: DatasetRef | NoisyStage | None = None
+  """The dataset FAS searches (None: ``dataset``); its digest or stage key enters the key."""
 
   def config(self):
     return {"splits": list(self.splits), "dump": config_lib.to_dict(self.dump_config)}
 
   def inputs(self):
-    out = {"dataset": self.dataset if isinstance(self.dataset, Stage) else self.dataset.digest}
+    out = {"dataset": _dataset_input(self.dataset)}
+    if self.search_dataset is not None:
+      out["search_dataset"] = _dataset_input(self.search_dataset)
     if self.model is not None:
       out["model"] = self.model
     if self.checkpoint:
@@ -230,11 +268,15 @@ class DumpStage(Stage):
     return ctx.stage_dir(self) / "dump"
 
   def run(self, ctx):
-    dataset = (self.dataset.output(ctx) if isinstance(self.dataset, Stage) else Path(self.dataset.path))
+    dataset = _dataset_path(self.dataset, ctx)
     checkpoint = self.model.output(ctx) if self.model is not None else (self.checkpoint or None)
     tables = self.tables.output(ctx) if self.tables is not None else None
     scenes = split_scenes(dataset, self.splits)
-    return ctx.backend.dump(dataset, scenes, self.dump_config, self.output(ctx), checkpoint, tables)
+    # backends without the keyword (older fakes) still run dumps that read one dataset
+    extra = ({} if self.search_dataset is None
+             else {"search_dataset": _dataset_path(self.search_dataset, ctx)})
+    return ctx.backend.dump(dataset, scenes, self.dump_config, self.output(ctx), checkpoint, tables,
+                            **extra)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -312,9 +354,12 @@ def plan_trial(trial: ResolvedTrial, dataset: DatasetRef) -> TrialPlan:
   exp = trial.experiment
   where = f"trial {trial.name!r}"
   noisy = None
-  if exp.test_depth_noise > 0:
-    noisy = NoisyStage(dataset, exp.test_camera, tuple(sorted(exp.splits)), exp.test_depth_noise,
-                       exp.noise_seed, exp.frames, exp.frame_stride)
+  noise = resolve_noise(exp, where)
+  if noise is not None:
+    iid = noise.kind == "iid"
+    noisy = NoisyStage(dataset, exp.test_camera, tuple(sorted(exp.splits)),
+                       noise.sigma if iid else 0.0, exp.noise_seed, exp.frames, exp.frame_stride,
+                       noise=None if iid else noise)
   try:
     table_config = config_lib.apply_overrides(TableConfig(), exp.tables_set)
     eval_config = config_lib.apply_overrides(EvalConfig(), exp.evaluate_set)
@@ -361,9 +406,16 @@ def plan_trial(trial: ResolvedTrial, dataset: DatasetRef) -> TrialPlan:
       image_wh=image_wh, seed=exp.seed, frames=exp.frames, frame_stride=exp.frame_stride)
   except config_lib.ConfigError as e:
     raise SweepError(f"{where}: dump settings: {e}") from e
-  dump = DumpStage(noisy if noisy is not None else dataset, splits, dump_config, model=train,
+  network_input, search = dataset, None
+  if noisy is not None:
+    if exp.noise_on != "both" and exp.source not in inference.DETECTOR_SOURCES:
+      raise SweepError(f"{where}: noise_on={exp.noise_on}: source {exp.source!r} runs no FAS")
+    network_input, search = {"both": (noisy, None), "network": (noisy, dataset),
+                             "fas": (dataset, noisy)}[exp.noise_on]
+  dump = DumpStage(network_input, splits, dump_config, model=train,
                    checkpoint=exp.checkpoint if trained else "",
-                   tables=tables_for(exp.test_camera) if exp.source == "gt" else None)
+                   tables=tables_for(exp.test_camera) if exp.source == "gt" else None,
+                   search_dataset=search)
   evaluation = EvaluateStage(dataset, dump, exp.test_camera, splits, eval_config, exp.frames,
                              exp.frame_stride)
   return TrialPlan(trial, dataset, noisy, tables, train, dump, evaluation)
@@ -407,11 +459,15 @@ class Library:
     result = models.train(config, workdir)
     return {"workdir": str(workdir), "step": int(result.get("step", 0))}
 
-  def dump(self, dataset: Path, scenes, config, out: Path, checkpoint, tables) -> dict:
+  def dump(self, dataset: Path, scenes, config, out: Path, checkpoint, tables,
+           search_dataset: Path | None = None) -> dict:
+    """``dataset`` feeds the network; ``search_dataset`` (None: ``dataset``) the depth FAS
+    searches and the cell depths (:func:`graspjax.inference.dump`'s keyword)."""
     from graspjax import inference  # noqa: PLC0415
 
+    extra = {} if search_dataset is None else {"search_dataset": search_dataset}
     return inference.dump(dataset, scenes, out, config, checkpoint=checkpoint, tables=tables,
-                          progress=self.progress, log=None)
+                          progress=self.progress, log=None, **extra)
 
   def evaluate(self, dataset: Path, camera: str, dump: Path, scenes, frames: int, frame_stride: int,
                config, out: Path) -> dict:
