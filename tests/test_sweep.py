@@ -537,3 +537,201 @@ def test_tables_and_csv_carry_intervals_when_trials_have_per_image_results(tmp_p
   assert "bootstrap 95% interval" in md and "averages 3 trial(s)" in md
   rows = list(csv.DictReader(open(tmp_path / "results.csv")))
   assert all(float(r["AP_lo"]) < float(r["AP"]) < float(r["AP_hi"]) for r in rows)
+
+
+# ----------------------------------------------------------------------------- noise decomposition
+
+DECOMPOSITION_BACKEND = '''
+import json, os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+CALLS = os.environ["FAKE_SWEEP_CALLS"]
+CLEAN = Path(os.environ["FAKE_DECOMP_CLEAN"])
+
+
+def _record(kind, **info):
+  with open(CALLS, "a") as f:
+    f.write(json.dumps({"kind": kind, **info}, sort_keys=True) + "\\n")
+
+
+def _depth(root, scene, camera, frame):
+  d = cv2.imread(str(Path(root) / "scenes" / f"scene_{scene:04d}" / camera / "depth" / f"{frame:04d}.png"), -1)
+  assert d is not None and d.dtype == np.uint16
+  return d.astype(np.float64)
+
+
+def _change(root, scenes, camera, frames):
+  """How the depth under `root` differs from the clean test dataset's, over the frames."""
+  changed, dropped, added, sq, n, rho = [], 0, 0, 0.0, 0, []
+  for scene in scenes:
+    for frame in frames:
+      a, b = _depth(CLEAN, scene, camera, frame), _depth(root, scene, camera, frame)
+      both = (a > 0) & (b > 0)
+      d = np.where(both, b - a, 0.0)
+      changed.append(float(np.mean(d[both] != 0)))
+      dropped += int(((a > 0) & (b == 0)).sum())
+      added += int(((a == 0) & (b > 0)).sum())
+      sq, n = sq + float(np.sum(d * d)), n + int(both.sum())
+      pair = both[:, 1:] & both[:, :-1]
+      x, y = d[:, 1:][pair], d[:, :-1][pair]
+      rho.append(float(np.corrcoef(x, y)[0, 1]) if x.std() > 0 and y.std() > 0 else 0.0)
+  return {"changed": float(np.mean(changed)), "dropped": dropped, "added": added,
+          "rms_m": (sq / max(n, 1)) ** 0.5 / 1000.0, "rho": float(np.mean(rho))}
+
+
+class DecompositionBackend:
+  def make_dataset(self, preset, out, seed, overrides, engine):
+    raise AssertionError("the test dataset exists: nothing to build")
+
+  def tables(self, dataset, camera, config, out):
+    Path(out).mkdir(parents=True, exist_ok=True)
+    (Path(out) / "camera.txt").write_text(camera)
+    return {"tables": str(out)}
+
+  def train(self, config, workdir):
+    assert Path(config.data.dataset).resolve() == CLEAN.resolve()     # trained on clean frames
+    assert (Path(config.data.tables) / "camera.txt").read_text() == config.data.camera
+    info = {"modality": config.model.modality, "camera": config.data.camera, "seed": config.seed}
+    _record("train", **info)
+    Path(workdir).mkdir(parents=True, exist_ok=True)
+    (Path(workdir) / "marker.json").write_text(json.dumps(info))
+    return {"workdir": str(workdir)}
+
+  def dump(self, dataset, scenes, config, out, checkpoint, tables, search_dataset=None):
+    from graspjax.data.graspnet import frame_subset
+    trained = json.loads((Path(checkpoint) / "marker.json").read_text())
+    frames = frame_subset(range(256), config.frames, config.frame_stride)
+    network = _change(dataset, scenes, config.camera, frames)    # what the network reads
+    fas = _change(search_dataset if search_dataset is not None else dataset, scenes,
+                  config.camera, frames)                          # what FAS searches
+    info = {"out": str(out), "camera": config.camera, "trained": trained, "frames": frames,
+            "network_dataset": str(dataset),
+            "search_dataset": None if search_dataset is None else str(search_dataset),
+            "network": network, "fas": fas}
+    _record("dump", **info)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    (Path(out) / "dump.json").write_text(json.dumps(info))
+    return {"dump": str(out)}
+
+  def evaluate(self, dataset, camera, dump, scenes, frames, frame_stride, config, out):
+    assert Path(dataset).resolve() == CLEAN.resolve()                 # scored against clean data
+    d = json.loads((Path(dump) / "dump.json").read_text())
+    # a made-up metric: FAS loses with its depth's change; the network only if it reads depth
+    reads_depth = d["trained"]["modality"] != "rgb"
+    ap = 30.0 - 500 * d["fas"]["rms_m"] - 0.01 * d["fas"]["dropped"]
+    ap -= reads_depth * (300 * d["network"]["rms_m"] + 0.01 * d["network"]["dropped"])
+    return {"AP": ap, "AP0.8": ap, "AP0.4": ap,
+            "per_split": {"seen": {"AP": ap, "AP0.8": ap, "AP0.4": ap}}}
+
+
+def make():
+  return DecompositionBackend()
+'''
+
+
+def test_noise_decomposition_sweep_feeds_network_and_fas_the_right_datasets(tiny_dataset, tmp_path,
+                                                                            monkeypatch):
+  """The decomposition study (tiny scale) end to end on the test dataset: real noisy copies,
+  a fake backend that measures how the depth it is handed for the network and for FAS
+  differs from the clean dataset's."""
+  from graspjax.sweep.stages import load_backend
+
+  backend = tmp_path / "decomposition_backend.py"
+  backend.write_text(DECOMPOSITION_BACKEND)
+  calls = tmp_path / "calls.jsonl"
+  monkeypatch.setenv("FAKE_SWEEP_CALLS", str(calls))
+  monkeypatch.setenv("FAKE_DECOMP_CLEAN", str(tiny_dataset))
+  study = S.load_study(ROOT / "experiments/configs/study_noise_decomposition.py:tiny")
+  sweep = S.Sweep(study, tmp_path / "wd", [f"dataset={tiny_dataset}", "splits=['seen']", "frames=2",
+                                           "frame_stride=128"],
+                  backend=load_backend(f"{backend}:make"), progress=False)
+  results = sweep.run()
+  assert len(results) == 2 * 2 * 4 * 4                   # camera x method x model x where (1 seed)
+  log = _calls(calls)
+  trains = [c for c in log if c["kind"] == "train"]
+  assert sorted((c["camera"], c["modality"]) for c in trains) == sorted(
+    (c, m) for c in ("realsense", "kinect") for m in ("rgb", "depth"))
+  dumps = {Path(c["out"]).parent.name: c for c in log if c["kind"] == "dump"}
+  assert len(dumps) == 2 * 2 * (1 + 3 * 4)               # the clean dump is shared by the 4 models
+  noisy_keys = {}
+  for plan in sweep.plans:
+    labels = dict(plan.trial.labels)
+    where, model, camera = labels["where"], labels["model"], labels["camera"]
+    call = dumps[plan.dump.key]
+    assert call["camera"] == camera and call["trained"]["camera"] == camera
+    assert call["trained"]["modality"] == {"AVN(RGB)+FAS": "rgb", "AVN(depth)+FAS": "depth"}[labels["method"]]
+    assert call["frames"] == [0, 128]
+    net, fas = call["network"], call["fas"]
+    clean = lambda m: m["changed"] == 0 and m["dropped"] == 0 and m["added"] == 0  # noqa: E731
+    if where == "clean":
+      assert plan.noisy is None and clean(net) and clean(fas) and call["search_dataset"] is None
+      continue
+    noisy_dir = str(sweep.context().output(plan.noisy))
+    noisy_keys.setdefault((camera, model), set()).add(plan.noisy.key)
+    noised = {"network": (net,), "fas": (fas,), "both": (net, fas)}[where]
+    assert {"network": clean(fas), "fas": clean(net), "both": True}[where]
+    assert call["network_dataset"] == (str(tiny_dataset) if where == "fas" else noisy_dir)
+    assert call["search_dataset"] == {"network": str(tiny_dataset), "fas": noisy_dir,
+                                      "both": None}[where]
+    for m in noised:
+      assert m["added"] == 0                            # invalid pixels stay invalid
+      if model == "holes":                              # holes only: values untouched
+        assert m["dropped"] > 0 and m["changed"] == 0 and m["rms_m"] == 0
+      else:
+        assert m["dropped"] == 0 and m["changed"] > 0.5 and 0.003 < m["rms_m"] < 0.03
+        assert (m["rho"] > 0.8) if model == "correlated" else (abs(m["rho"]) < 0.2)
+  # network, fas and both read one noisy copy per camera and model
+  assert len(noisy_keys) == 8 and all(len(v) == 1 for v in noisy_keys.values())
+  # the table: AVN(RGB) reads no depth, so its network column equals its clean column
+  md = (tmp_path / "wd" / "results.md").read_text()
+  assert "| camera / method / model | clean | network | fas | both |" in md
+  rows = {tuple(l.strip("|").split("|")[0].strip().split(" ", 2)):
+          [float(x) for x in l.strip("|").split("|")[1:]] for l in md.split("**AP per split**")[0].splitlines()
+          if l.startswith("| realsense") or l.startswith("| kinect")}
+  assert len(rows) == 16
+  for (camera, method, model), (c, n, f, b) in rows.items():
+    if method == "AVN(RGB)+FAS":
+      assert n == c and f < c and b == f
+    else:
+      assert n < c and f < c and b < min(n, f), (camera, method, model, c, n, f, b)
+
+
+def test_decomposition_keys_and_errors(tmp_path):
+  ref = S.DatasetRef(str(tmp_path / "d"), "digest-1")
+  exp = S.ExperimentConfig(source="random", train_config=str(ROOT / "experiments/configs/train_tiny.py"),
+                           test_depth_noise=0.01)
+  plan = lambda e, r=ref: S.plan_trial(S.ResolvedTrial("t", e, (), ()), r)  # noqa: E731
+  both = plan(exp)
+  assert "search_dataset" not in both.dump.spec()["inputs"]          # the original study's key
+  assert plan(dataclasses.replace(exp, noise_on="both", noise_set=("kind=iid",))).dump.key == both.dump.key
+  network = plan(dataclasses.replace(exp, noise_on="network"))
+  fas = plan(dataclasses.replace(exp, noise_on="fas"))
+  assert network.noisy.key == fas.noisy.key == both.noisy.key       # one noisy copy for all three
+  assert network.dump.spec()["inputs"]["search_dataset"] == "digest-1"
+  assert fas.dump.spec()["inputs"]["search_dataset"] == both.noisy.key
+  assert fas.dump.spec()["inputs"]["dataset"] == "digest-1"
+  assert len({both.dump.key, network.dump.key, fas.dump.key}) == 3
+  # the search dataset's digest is in the key: another clean content, another network-only dump
+  other = S.DatasetRef(ref.path, "digest-2")
+  base = S.DumpStage(ref, ("seen",), both.dump.dump_config)
+  assert (dataclasses.replace(base, search_dataset=ref).key
+          != dataclasses.replace(base, search_dataset=other).key != base.key)
+  # structured models: their own fields enter the noisy stage; no noise, no noisy stage
+  z2 = plan(dataclasses.replace(exp, test_depth_noise=0.0, noise_set=("kind=z2", "b=0.03")))
+  assert z2.noisy.config()["noise"] == {"kind": "z2", "a": 0.0, "b": 0.03} and z2.noisy.sigma == 0
+  off = plan(dataclasses.replace(exp, test_depth_noise=0.0, noise_on="fas",
+                                 noise_set=("kind=holes", "edge_drop=0")))
+  assert off.noisy is None and off.dump.key == plan(dataclasses.replace(exp, test_depth_noise=0.0)).dump.key
+  # overrides route through noise.*; bad fields and values name the trial and the field
+  trials = S.expand_trials(S.StudyConfig(name="t", trials=(
+    S.Trial("a", ("noise.kind=correlated", "noise.length_px=4", "test_depth_noise=0.01", "noise_on=fas")),)))
+  assert trials[0].experiment.noise_set == ("kind=correlated", "length_px=4")
+  for overrides, match in ((("noise.bogus=1",), "trial 'a': noise settings: .*bogus"),
+                           (("noise.kind=holes", "noise.edge_drop=2"), "trial 'a': noise.edge_drop"),
+                           (("noise_on=camera",), "noise_on"),
+                           (("source=ggcnn", "noise_on=network", "test_depth_noise=0.01"), "runs no FAS")):
+    with pytest.raises(S.SweepError, match=match):
+      S.expand_trials(S.StudyConfig(name="t", trials=(S.Trial("a", overrides),)))
