@@ -1,0 +1,689 @@
+"""The paper's two robot protocols, in simulation: single objects and clutter clearing.
+
+Each attempt closes the loop the robot closes: the tabletop as it is now is rendered
+(the benchmark's renderer, :class:`data_tools.render.SceneRenderer`, with the dataset's
+lighting and sensor model, :func:`data_tools.sensors.simulate`, depth quantised to mm as
+the dataset's PNGs are), the detector runs on that RGB-D frame
+(:func:`graspjax.inference.predict_frame`), its best-scored grasp is executed in MuJoCo
+(:func:`graspjax.sim.attempt.execute`), and the objects settle under gravity with the
+gripper out of the way before the next view.
+
+* :func:`single_object` (the paper's Table III): each of ``objects`` models (chosen round
+  robin over the seen / similar / novel splits) is dropped ``attempts`` times at a random
+  pose (uniform orientation, uniform position in a disc of ``drop_radius`` around the
+  table centre, lowest point ``drop_height`` above the table), settles, and one grasp is
+  attempted. Success rate = successes / attempts.
+* :func:`clutter` (Table IV): a benchmark scene's objects at their annotated poses
+  settle; then render -> detect -> execute the top grasp -> remove the lifted object ->
+  settle -> re-render, until the table is clear, ``consecutive_failures`` attempts in a
+  row fail, or ``ceil(attempts_per_object * objects)`` attempts were made. Success rate =
+  successes / attempts; completion = objects lifted / objects.
+
+The camera of each attempt is a camera pose of the scene's recorded trajectory (frame
+drawn at random per attempt), so views vary as the benchmark's do. Objects that leave
+the table's workspace (``|x|, |y| > workspace`` or below the table top) are removed as
+``lost`` and do not count as lifted.
+
+Detector sources: ``avn`` (a trained AVN, :func:`graspjax.inference.load_model`),
+``random`` (random orientations + FAS), and ``gt``: the ground-truth AVH of the
+current poses, rasterised (:func:`graspjax.labels.rasterize_avh`) from each object's
+grasp labels (``grasp_label/XXX_labels.npz``, ``0 < mu <= friction_threshold``, no
+self-collision) moved to where the object lies now. Scene-collision labels do not
+exist for a new arrangement, so none are applied: FAS's own collision test against
+the depth is the only filter (``GT-AVH*`` in reports).
+
+Determinism: every draw comes from ``numpy.random.default_rng([seed, ...])`` keyed by
+what it is for (object, attempt, scene), MuJoCo's CPU pipeline and the renderer are
+deterministic and the detector's key is derived from the same generators, so a seed
+gives the same attempts, bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from graspjax.sim import attempt as attempt_lib
+from graspjax.sim import gripper as gripper_lib
+from graspjax.sim import scene as scene_lib
+
+REASONS = ("ok", "no_grasp", *[r for r in attempt_lib.REASONS if r not in ("ok", "skipped")])
+"""Outcome of a protocol attempt: :data:`graspjax.sim.attempt.REASONS` plus ``no_grasp``
+(the detector returned nothing)."""
+
+
+class ProtocolError(ValueError):
+  """Bad input to a protocol (the message names the file or field)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ProtocolConfig:
+  """Settings of the two protocols (SI units).
+
+  Attributes:
+    seed: every random draw derives from it.
+    objects: single object: how many models (round robin over the splits, seeded).
+    attempts: single object: attempts (drops) per model.
+    drop_radius: the drop point is uniform in a disc of this radius around the table
+      centre, m.
+    drop_height: the dropped object's lowest point starts this far above the table, m.
+    settle_time: physics time after a drop or an attempt, gripper parked, s.
+    consecutive_failures: clutter stops after this many failed attempts in a row.
+    attempts_per_object: clutter stops after ``ceil(this * objects)`` attempts.
+    workspace: objects whose centre leaves ``|x|, |y| <= workspace`` (m) or sinks below
+      the table top are lost.
+  """
+
+  seed: int = 0
+  objects: int = 9
+  attempts: int = 20
+  drop_radius: float = 0.08
+  drop_height: float = 0.03
+  settle_time: float = 1.5
+  consecutive_failures: int = 3
+  attempts_per_object: float = 2.0
+  workspace: float = 0.45
+
+  def __post_init__(self):
+    for name in ("objects", "attempts", "consecutive_failures"):
+      if getattr(self, name) < 1:
+        raise ValueError(f"ProtocolConfig.{name}: expected >= 1, got {getattr(self, name)}")
+    for name in ("drop_radius", "drop_height", "settle_time", "attempts_per_object", "workspace"):
+      if not getattr(self, name) > 0:
+        raise ValueError(f"ProtocolConfig.{name}: expected > 0, got {getattr(self, name)}")
+
+
+# ------------------------------------------------------------------ objects and views
+
+
+@dataclasses.dataclass
+class ObjectAsset:
+  """What the protocols need of one model: its mesh and texture (rendering) and its
+  collision pieces and mass (:class:`graspjax.sim.scene.ObjectModelInfo`)."""
+
+  model_id: int
+  split: str
+  mesh: object  # trimesh.Trimesh, model frame, m
+  albedo: Callable  # model-frame points (M, 3) -> RGB (M, 3) in [0, 1]
+  info: scene_lib.ObjectModelInfo
+
+
+def _albedo_fn(model_dir: Path, mesh):
+  """The model's texture: the procedural one of ``object.json`` when present, else the
+  mesh's vertex colours (nearest vertex)."""
+  from graspjax.sim.shapes import read_object_json  # noqa: PLC0415
+
+  info = read_object_json(model_dir)
+  if info is not None and "texture" in info.get("spec", {}):
+    from data_tools.objects import Texture  # noqa: PLC0415
+
+    tex = Texture(**{k: tuple(v) if isinstance(v, list) else v
+                     for k, v in info["spec"]["texture"].items()})
+    offset = np.asarray(info.get("center_offset", [0.0, 0.0, 0.0]), np.float64)
+    return lambda p: tex.color_at(np.asarray(p, np.float64) + offset)
+  colors = getattr(getattr(mesh, "visual", None), "vertex_colors", None)
+  if colors is None or len(colors) != len(mesh.vertices):
+    return lambda p: np.full((len(p), 3), 0.6, np.float32)
+  from scipy.spatial import cKDTree  # noqa: PLC0415
+
+  tree, rgb = cKDTree(np.asarray(mesh.vertices)), np.asarray(colors)[:, :3] / 255.0
+  return lambda p: rgb[tree.query(np.asarray(p, np.float64))[1]].astype(np.float32)
+
+
+def load_asset(dataset, model_id: int, sim_cfg: scene_lib.SimConfig) -> ObjectAsset:
+  """:class:`ObjectAsset` of ``models/XXX`` (ProtocolError naming a missing file)."""
+  import trimesh  # noqa: PLC0415
+
+  from graspjax.data.graspnet import DatasetError  # noqa: PLC0415
+  from graspjax.sim.shapes import ShapeError, read_object_json  # noqa: PLC0415
+
+  try:
+    paths = dataset.model_paths(int(model_id))
+    info = scene_lib.object_model_info(paths.ply, sim_cfg)
+  except (DatasetError, ShapeError) as e:
+    raise ProtocolError(str(e)) from None
+  mesh = trimesh.load(str(paths.ply), process=False, force="mesh")
+  spec = (read_object_json(paths.ply.parent) or {}).get("spec", {})
+  return ObjectAsset(int(model_id), str(spec.get("split", "unknown")), mesh,
+                     _albedo_fn(paths.ply.parent, mesh), info)
+
+
+def choose_objects(dataset, count: int, seed: int) -> list[int]:
+  """``count`` model ids (all when fewer): round robin over the splits recorded in the
+  models' ``object.json`` (train = seen, similar, novel; then any other), each split's
+  models in a seeded random order, as the paper picked objects of each difficulty."""
+  from graspjax.sim.shapes import read_object_json  # noqa: PLC0415
+
+  models = sorted(int(p.name) for p in (Path(dataset.root) / "models").iterdir()
+                  if p.is_dir() and p.name.isdigit())
+  if not models:
+    raise ProtocolError(f"{Path(dataset.root) / 'models'}: no models")
+  by_split: dict[str, list[int]] = {}
+  for m in models:
+    info = read_object_json(Path(dataset.root) / "models" / f"{m:03d}") or {}
+    by_split.setdefault(str(info.get("spec", {}).get("split", "other")), []).append(m)
+  order = [s for s in ("train", "similar", "novel") if s in by_split]
+  order += sorted(s for s in by_split if s not in order)
+  rng = np.random.default_rng([seed, 1])
+  queues = [list(rng.permutation(by_split[s])) for s in order]
+  out = []
+  while len(out) < count and any(queues):
+    for q in queues:
+      if q and len(out) < count:
+        out.append(int(q.pop(0)))
+  return out
+
+
+@dataclasses.dataclass
+class View:
+  """The camera the protocols render from: intrinsics, image size and the recorded
+  camera poses (camera -> table) of one scene."""
+
+  K: np.ndarray  # (3, 3)
+  hw: tuple  # (H, W)
+  poses: np.ndarray  # (F, 4, 4) camera -> table
+
+  @classmethod
+  def of_scene(cls, dataset, scene: int) -> "View":
+    cams = np.asarray(dataset.camera_poses(scene), np.float64)
+    poses = np.asarray(dataset.cam0_wrt_table(scene), np.float64)[None] @ cams
+    rgb = dataset.rgb(scene, 0)
+    return cls(np.asarray(dataset.camK(scene), np.float64), tuple(rgb.shape[:2]), poses)
+
+
+def dataset_render_config(root):
+  """``(RenderConfig, SensorConfig)`` of a dataset (its ``dataset.json``; the defaults
+  when it has none)."""
+  from data_tools.render import RenderConfig  # noqa: PLC0415
+  from data_tools.sensors import SensorConfig  # noqa: PLC0415
+
+  from graspjax import config as config_lib  # noqa: PLC0415
+
+  path = Path(root) / "dataset.json"
+  if not path.is_file():
+    return RenderConfig(), SensorConfig()
+  cfg = json.loads(path.read_text()).get("config", {})
+  render = config_lib.from_dict(RenderConfig, cfg["render"]) if "render" in cfg else RenderConfig()
+  sensors = (config_lib.from_dict(SensorConfig, cfg["sensors"]) if "sensors" in cfg
+             else SensorConfig())
+  return render, sensors
+
+
+def render_frame(assets: Sequence[ObjectAsset], poses, cam_to_world, view: View, camera: str,
+                 render_cfg, sensor_cfg, scene_rng_seed, frame_rng) -> tuple[np.ndarray, np.ndarray]:
+  """RGB-D of the tabletop now, as the dataset's sensor would record it.
+
+  Args:
+    assets, poses: the objects present and their ``(O, 4, 4)`` model -> table poses.
+    cam_to_world: ``(4, 4)`` the camera.
+    view: :class:`View` (K, image size).
+    camera: ``kinect`` | ``realsense`` (colour response and depth model).
+    render_cfg, sensor_cfg: the dataset's configs (:func:`dataset_render_config`).
+    scene_rng_seed: seed of the lights and table texture (fixed per episode).
+    frame_rng: Generator of this frame's pixel and depth noise.
+
+  Returns: ``(rgb uint8 (H, W, 3), depth float32 (H, W) m, 0 = invalid, mm steps)``.
+  """
+  from data_tools import render, sensors  # noqa: PLC0415
+
+  r = render.SceneRenderer([a.mesh for a in assets], np.asarray(poses, np.float64).reshape(-1, 4, 4),
+                           [a.albedo for a in assets], np.random.default_rng(scene_rng_seed),
+                           render_cfg)
+  fr = r.render(np.asarray(cam_to_world, np.float64), view.K, view.hw, camera, frame_rng)
+  depth = sensors.simulate(camera, fr, view.K, frame_rng, sensor_cfg)
+  depth = sensors.depth_to_png_mm(depth).astype(np.float32) / 1000.0
+  return fr.rgb, depth
+
+
+# --------------------------------------------------------------------------- detectors
+
+
+class _GroundTruthModel:
+  """Duck-typed AVN for :func:`graspjax.inference.predict_frame` whose AVH is the
+  ground truth of the current poses (see the module docstring)."""
+
+  def __init__(self, dataset, config):
+    self.dataset, self.dump_config = dataset, config
+    # the rows of the per-scene tables `graspjax labels build` writes (TableConfig's
+    # default), or more when the labels ask for a looser threshold
+    self.friction_threshold = max(0.4, float(config.labels.friction_threshold))
+    self.config = _ImageSize(tuple(config.image_wh))
+    self._labels: dict[int, tuple] = {}
+    self.table, self.cam_to_world = None, None
+
+  def _label(self, model_id: int):
+    if model_id not in self._labels:
+      lab = self.dataset.grasp_label(int(model_id))
+      self._labels[model_id] = (np.asarray(lab["points"]), np.asarray(lab["offsets"]),
+                                np.asarray(lab["scores"]), np.asarray(lab["collision"]))
+    return self._labels[model_id]
+
+  def set_state(self, model_ids, poses, cam_to_world) -> None:
+    """The objects (model ids, ``(O, 4, 4)`` model -> table) and the camera of the next frame."""
+    from graspjax import labels as labels_lib  # noqa: PLC0415
+    from graspjax.data import tables  # noqa: PLC0415
+
+    labels = [self._label(int(m)) for m in model_ids]
+    scol = [np.zeros(lab[2].shape, bool) for lab in labels]
+    arrays = tables.build_table_arrays(
+      np.asarray(model_ids), np.asarray(poses, np.float32), labels, scol,
+      tables.TableConfig(friction_threshold=self.friction_threshold), where="protocol state")
+    t = tables.expand_table(arrays)
+    size = 1 << max(4, int(np.ceil(np.log2(max(int(t.mask.shape[0]), 1)))))
+    self.table, self.cam_to_world = labels_lib.pad_table(t, size), np.asarray(cam_to_world)
+
+  def predict_avh(self, rgb_n, depth_n, K_n):
+    import jax.numpy as jnp  # noqa: PLC0415
+
+    from graspjax import labels as labels_lib  # noqa: PLC0415
+
+    lc = self.dump_config.labels
+    return labels_lib.rasterize_avh(self.table, jnp.asarray(self.cam_to_world, jnp.float32),
+                                    jnp.asarray(K_n), (depth_n.shape[0], depth_n.shape[1]), lc,
+                                    jnp.asarray(depth_n) if lc.visibility else None)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Data:
+  image_wh: tuple
+
+
+@dataclasses.dataclass(frozen=True)
+class _ImageSize:
+  image_wh: tuple
+
+  @property
+  def data(self):
+    return _Data(self.image_wh)
+
+
+class Detector:
+  """The grasp detector of an attempt: ``detector(rgb, depth, K, model_ids, poses,
+  cam_to_world, seed) -> (N, 17)`` camera-frame grasps, best first.
+
+  Args:
+    source: ``avn`` | ``gt`` | ``random``.
+    dataset: the GraspNetDataset (``gt``: its grasp labels).
+    camera: the dataset camera.
+    checkpoint: ``avn``: the training workdir.
+    overrides: ``KEY=VALUE`` detector overrides (as ``graspjax dump --set``).
+    image_wh: network size of ``gt`` / ``random`` (``avn`` takes its model's).
+  """
+
+  def __init__(self, source: str, dataset, camera: str, checkpoint=None, overrides=(),
+               image_wh=(384, 288)):
+    from graspjax import inference  # noqa: PLC0415
+
+    if source not in ("avn", "gt", "random"):
+      raise ProtocolError(f"source: expected avn | gt | random, got {source!r}")
+    self.source = source
+    self.model = None
+    if source == "avn":
+      if not checkpoint:
+        raise ProtocolError("source avn needs --checkpoint (a training workdir)")
+      self.model = inference.load_model(checkpoint)
+    self.config = inference.resolve_dump_config(
+      source, camera, overrides, model_config=self.model.config if self.model else None,
+      image_wh=tuple(image_wh))
+    if source == "gt":
+      self.model = _GroundTruthModel(dataset, self.config)
+
+  def __call__(self, rgb, depth, K, model_ids, poses, cam_to_world, seed: int) -> np.ndarray:
+    from graspjax import inference  # noqa: PLC0415
+
+    if self.source == "gt":
+      self.model.set_state(model_ids, poses, cam_to_world)
+    config = dataclasses.replace(self.config, seed=int(seed))
+    rows = inference.predict_frame(rgb, depth, K, config, model=self.model)
+    rows = np.asarray(rows, np.float32).reshape(-1, 17)
+    return rows[np.argsort(-rows[:, 0], kind="stable")]
+
+
+# ---------------------------------------------------------------------------- physics
+
+
+def object_poses(sim) -> np.ndarray:
+  """``(O, 4, 4)`` current model -> table poses of a :class:`graspjax.sim.scene.Scene`."""
+  import mujoco  # noqa: PLC0415
+
+  out = np.tile(np.eye(4), (len(sim.object_bodies), 1, 1))
+  mat = np.zeros(9)
+  for o, adr in enumerate(sim._object_qpos):
+    out[o, :3, 3] = sim.data.qpos[adr : adr + 3]
+    mujoco.mju_quat2Mat(mat, sim.data.qpos[adr + 3 : adr + 7])
+    out[o, :3, :3] = mat.reshape(3, 3)
+  return out
+
+
+def build_sim(assets: Sequence[ObjectAsset], poses, sim_cfg: scene_lib.SimConfig):
+  """A compiled :class:`graspjax.sim.scene.Scene` of these objects at ``poses``."""
+  return scene_lib.Scene([a.info for a in assets], np.asarray(poses, np.float64).reshape(-1, 4, 4),
+                         sim_cfg, [a.model_id for a in assets])
+
+
+def settle(sim, poses, seconds: float) -> np.ndarray:
+  """Let the objects, released at rest at ``poses (O, 4, 4)``, move under gravity for
+  ``seconds`` with the gripper parked far above; returns their poses after."""
+  import mujoco  # noqa: PLC0415
+
+  m, d, ids = sim.model, sim.data, sim.gripper
+  sim.set_object_poses(poses)
+  m.body_pos[ids.lift_body] = (0.0, 0.0, gripper_lib.PARK_HEIGHT)
+  mujoco.mj_resetData(m, d)
+  for _ in range(int(round(seconds / m.opt.timestep))):
+    mujoco.mj_step(m, d)
+  return object_poses(sim)
+
+
+def on_table(assets: Sequence[ObjectAsset], poses, workspace: float) -> np.ndarray:
+  """bool ``(O,)``: centre of mass within ``|x|, |y| <= workspace`` and above the table
+  top."""
+  poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+  com = np.stack([p[:3, :3] @ a.info.com + p[:3, 3] for a, p in zip(assets, poses)]) \
+    if len(assets) else np.zeros((0, 3))
+  return (np.abs(com[:, 0]) <= workspace) & (np.abs(com[:, 1]) <= workspace) & (com[:, 2] > 0)
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+  """A uniformly distributed rotation ``(3, 3)`` (normalised Gaussian quaternion)."""
+  q = rng.normal(size=4)
+  w, x, y, z = q / np.linalg.norm(q)
+  return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                   [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                   [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def drop_pose(asset: ObjectAsset, rng: np.random.Generator, cfg: ProtocolConfig) -> np.ndarray:
+  """``(4, 4)`` model -> table pose of a drop: uniform orientation, uniform point of the
+  disc of ``drop_radius``, lowest vertex ``drop_height`` above the table."""
+  R = random_rotation(rng)
+  r = cfg.drop_radius * math.sqrt(rng.uniform())
+  a = rng.uniform(0.0, 2 * math.pi)
+  lowest = float((np.asarray(asset.mesh.vertices) @ R.T)[:, 2].min())
+  pose = np.eye(4)
+  pose[:3, :3] = R
+  pose[:3, 3] = (r * math.cos(a), r * math.sin(a), cfg.drop_height - lowest)
+  return pose
+
+
+# ----------------------------------------------------------------------------- attempts
+
+
+@dataclasses.dataclass
+class Episode:
+  """The shared parts of a protocol run: dataset, camera, detector and settings."""
+
+  dataset: object
+  camera: str
+  detector: Detector
+  view: View
+  cfg: ProtocolConfig
+  sim_cfg: scene_lib.SimConfig
+  render_cfg: object
+  sensor_cfg: object
+
+  def attempt(self, sim, assets, poses, rng: np.random.Generator, scene_seed) -> dict:
+    """One attempt on the objects ``assets`` at ``poses`` (``sim`` holds exactly them):
+    render from a random recorded view, detect, execute the best grasp.
+
+    Returns: ``{"view", "grasps", "score", "success", "reason", "object" (scene index of
+    the lifted object, -1 none), "model_id", "rise", "seconds"}``; ``sim.data`` holds the
+    state after the attempt.
+    """
+    t0 = time.perf_counter()
+    view = int(rng.integers(len(self.view.poses)))
+    cam = self.view.poses[view]
+    rgb, depth = render_frame(assets, poses, cam, self.view, self.camera, self.render_cfg,
+                              self.sensor_cfg, scene_seed, rng)
+    rows = self.detector(rgb, depth, self.view.K, [a.model_id for a in assets], poses, cam,
+                         int(rng.integers(2**31)))
+    rec = {"view": view, "grasps": int(len(rows)), "score": None, "success": False,
+           "reason": "no_grasp", "object": -1, "model_id": -1, "rise": 0.0}
+    if len(rows):
+      R, t = attempt_lib.grasp_to_world(rows[:1], cam)
+      sim.set_object_poses(poses)
+      out = attempt_lib.execute(sim, R[0], t[0], float(rows[0, 1]), float(rows[0, 3]))
+      rec.update(score=float(rows[0, 0]), success=bool(out.success), reason=out.reason,
+                 object=int(out.object) if out.success else -1,
+                 model_id=int(assets[out.object].model_id) if out.success else -1,
+                 rise=float(out.rise))
+    rec["seconds"] = time.perf_counter() - t0
+    return rec
+
+
+def make_episode(dataset, camera: str, detector: Detector, view_scene: int,
+                 cfg: ProtocolConfig = ProtocolConfig(),
+                 sim_cfg: scene_lib.SimConfig = scene_lib.SimConfig()) -> Episode:
+  """An :class:`Episode` rendering from the recorded cameras of ``view_scene``."""
+  render_cfg, sensor_cfg = dataset_render_config(dataset.root)
+  return Episode(dataset, camera, detector, View.of_scene(dataset, view_scene), cfg, sim_cfg,
+                 render_cfg, sensor_cfg)
+
+
+def _rate(successes: int, attempts: int):
+  return successes / attempts if attempts else None
+
+
+def single_object(ep: Episode, model_ids: Sequence[int] | None = None, progress=None) -> dict:
+  """The single-object protocol (see the module docstring).
+
+  Args:
+    ep: :class:`Episode`.
+    model_ids: the models (default :func:`choose_objects` of ``ep.cfg.objects``).
+    progress: optional callable, called once per attempt with its record.
+
+  Returns: ``{"protocol": "single_object", "objects": [{"model_id", "split", "attempts",
+  "successes", "success_rate", "records": [...]}], "attempts", "successes",
+  "success_rate", "reasons", "seconds"}``.
+  """
+  cfg = ep.cfg
+  model_ids = list(model_ids) if model_ids is not None else choose_objects(ep.dataset, cfg.objects,
+                                                                          cfg.seed)
+  start = time.perf_counter()
+  objects = []
+  for m in model_ids:
+    asset = load_asset(ep.dataset, m, ep.sim_cfg)
+    sim = None
+    records = []
+    for a in range(cfg.attempts):
+      rng = np.random.default_rng([cfg.seed, 2, int(m), a])
+      for _ in range(10):  # a drop that leaves the workspace is redrawn
+        pose = drop_pose(asset, rng, cfg)
+        sim = sim or build_sim([asset], [pose], ep.sim_cfg)
+        poses = settle(sim, [pose], cfg.settle_time)
+        if on_table([asset], poses, cfg.workspace).all():
+          break
+      else:
+        raise ProtocolError(f"model {m:03d}: 10 drops in a row left the workspace")
+      rec = ep.attempt(sim, [asset], poses, rng, [cfg.seed, 3, int(m)])
+      rec.update(model_id=int(m), attempt=a)
+      records.append(rec)
+      if progress is not None:
+        progress(rec)
+    ok = sum(r["success"] for r in records)
+    objects.append({"model_id": int(m), "split": asset.split, "attempts": len(records),
+                    "successes": ok, "success_rate": _rate(ok, len(records)), "records": records})
+  attempts = sum(o["attempts"] for o in objects)
+  successes = sum(o["successes"] for o in objects)
+  reasons = {r: sum(rec["reason"] == r for o in objects for rec in o["records"]) for r in REASONS}
+  return {"protocol": "single_object", "objects": objects, "attempts": attempts,
+          "successes": successes, "success_rate": _rate(successes, attempts), "reasons": reasons,
+          "seconds": time.perf_counter() - start}
+
+
+def clutter(ep: Episode, scene: int, progress=None) -> dict:
+  """Clear one benchmark scene (see the module docstring).
+
+  Returns: ``{"scene", "objects" (model ids), "attempts", "successes", "success_rate",
+  "lifted" (model ids, in order), "lost", "remaining", "completion" (lifted / objects),
+  "cleared", "stop" ('cleared' | 'consecutive_failures' | 'attempt_limit'), "records",
+  "seconds"}``.
+  """
+  cfg = ep.cfg
+  start = time.perf_counter()
+  ids, poses_cam = ep.dataset.object_poses(scene, 0)
+  world = scene_lib.frame_to_world(ep.dataset, scene, 0) @ np.asarray(poses_cam, np.float64)
+  assets = [load_asset(ep.dataset, int(m), ep.sim_cfg) for m in ids]
+  n = len(assets)
+  limit = int(math.ceil(cfg.attempts_per_object * n))
+  sim = build_sim(assets, world, ep.sim_cfg)
+  poses = settle(sim, world, cfg.settle_time)
+  lifted, lost, records = [], [], []
+  fails = 0
+  stop = "cleared"
+
+  def drop_lost(assets, poses, sim):
+    keep = on_table(assets, poses, cfg.workspace)
+    if keep.all():
+      return assets, poses, sim
+    lost.extend(a.model_id for a, k in zip(assets, keep) if not k)
+    assets = [a for a, k in zip(assets, keep) if k]
+    poses = poses[keep]
+    return assets, poses, (build_sim(assets, poses, ep.sim_cfg) if assets else None)
+
+  assets, poses, sim = drop_lost(assets, poses, sim)
+  while assets:
+    if len(records) >= limit:
+      stop = "attempt_limit"
+      break
+    if fails >= cfg.consecutive_failures:
+      stop = "consecutive_failures"
+      break
+    rng = np.random.default_rng([cfg.seed, 4, int(scene), len(records)])
+    rec = ep.attempt(sim, assets, poses, rng, [cfg.seed, 5, int(scene)])
+    rec["attempt"] = len(records)
+    records.append(rec)
+    if progress is not None:
+      progress(rec)
+    after = object_poses(sim)
+    if rec["success"]:
+      fails = 0
+      lifted.append(rec["model_id"])
+      keep = np.arange(len(assets)) != rec["object"]
+      assets, after = [a for a, k in zip(assets, keep) if k], after[keep]
+      sim = build_sim(assets, after, ep.sim_cfg) if assets else None
+    else:
+      fails += 1
+    if assets:
+      poses = settle(sim, after, cfg.settle_time)
+      assets, poses, sim = drop_lost(assets, poses, sim)
+  successes = sum(r["success"] for r in records)
+  return {"scene": int(scene), "objects": [int(m) for m in ids], "attempts": len(records),
+          "successes": successes, "success_rate": _rate(successes, len(records)),
+          "lifted": lifted, "lost": lost, "remaining": [a.model_id for a in assets],
+          "completion": len(lifted) / n if n else None, "cleared": not assets,
+          "stop": stop, "limit": limit, "records": records, "seconds": time.perf_counter() - start}
+
+
+def clutter_protocol(ep_for_scene: Callable[[int], Episode], scenes: Sequence[int],
+                     progress=None) -> dict:
+  """:func:`clutter` on each scene; totals as the paper reports them.
+
+  Args:
+    ep_for_scene: scene id -> its :class:`Episode` (views of that scene).
+    scenes: scene ids.
+
+  Returns: ``{"protocol": "clutter", "scenes": [per-scene results], "attempts",
+  "successes", "success_rate" (successes / attempts), "objects", "lifted", "completion"
+  (lifted / objects), "cleared" (scenes cleared), "reasons", "seconds"}``.
+  """
+  start = time.perf_counter()
+  results = [clutter(ep_for_scene(int(s)), int(s), progress) for s in scenes]
+  attempts = sum(r["attempts"] for r in results)
+  successes = sum(r["successes"] for r in results)
+  objects = sum(len(r["objects"]) for r in results)
+  lifted = sum(len(r["lifted"]) for r in results)
+  reasons = {x: sum(rec["reason"] == x for r in results for rec in r["records"]) for x in REASONS}
+  return {"protocol": "clutter", "scenes": results, "attempts": attempts, "successes": successes,
+          "success_rate": _rate(successes, attempts), "objects": objects, "lifted": lifted,
+          "completion": lifted / objects if objects else None,
+          "cleared": sum(r["cleared"] for r in results), "reasons": reasons,
+          "seconds": time.perf_counter() - start}
+
+
+# ----------------------------------------------------------------------------- reports
+
+
+def _pct(v) -> str:
+  return "n/a" if v is None else f"{100 * v:.1f}%"
+
+
+def format_single(result: dict, label: str = "") -> str:
+  """Markdown table of a :func:`single_object` result (one row per model, then the mean)."""
+  lines = [f"Single objects{' (' + label + ')' if label else ''}:", "",
+           "| model | split | attempts | successes | success rate |", "|---|---|---:|---:|---:|"]
+  for o in result["objects"]:
+    lines.append(f"| {o['model_id']:03d} | {o['split']} | {o['attempts']} | {o['successes']} | "
+                 f"{_pct(o['success_rate'])} |")
+  lines.append(f"| all | - | {result['attempts']} | {result['successes']} | "
+               f"{_pct(result['success_rate'])} |")
+  lines += ["", "failure modes: " + ", ".join(f"{k} {v}" for k, v in result["reasons"].items()
+                                               if v and k != "ok")]
+  return "\n".join(lines)
+
+
+def format_clutter(result: dict, label: str = "") -> str:
+  """Markdown table of a :func:`clutter_protocol` result (one row per scene, then totals)."""
+  lines = [f"Clutter clearing{' (' + label + ')' if label else ''}:", "",
+           "| scene | objects | lifted | lost | attempts | success rate | completion | stop |",
+           "|---|---:|---:|---:|---:|---:|---:|---|"]
+  for r in result["scenes"]:
+    lines.append(f"| {r['scene']:04d} | {len(r['objects'])} | {len(r['lifted'])} | {len(r['lost'])} "
+                 f"| {r['attempts']} | {_pct(r['success_rate'])} | {_pct(r['completion'])} | "
+                 f"{r['stop']} |")
+  lines.append(f"| all | {result['objects']} | {result['lifted']} | "
+               f"{sum(len(r['lost']) for r in result['scenes'])} | {result['attempts']} | "
+               f"{_pct(result['success_rate'])} | {_pct(result['completion'])} | "
+               f"{result['cleared']} of {len(result['scenes'])} cleared |")
+  lines += ["", "failure modes: " + ", ".join(f"{k} {v}" for k, v in result["reasons"].items()
+                                               if v and k != "ok")]
+  return "\n".join(lines)
+
+
+def run_protocol(dataset, protocol: str, detector: Detector, scenes: Sequence[int],
+                 cfg: ProtocolConfig = ProtocolConfig(),
+                 sim_cfg: scene_lib.SimConfig = scene_lib.SimConfig(), model_ids=None,
+                 out=None, progress=None) -> dict:
+  """Run ``protocol`` (``single`` | ``clutter``) and write ``OUT/protocol.json`` (every
+  attempt's record) and ``OUT/protocol.md`` when ``out`` is given.
+
+  Args:
+    dataset: GraspNetDataset (its camera renders and detects).
+    detector: :class:`Detector`.
+    scenes: ``clutter``: the scenes to clear; ``single``: the first one's recorded
+      cameras are the views.
+    model_ids: ``single``: the models (default :func:`choose_objects`).
+
+  Returns: the protocol's result plus ``config``, ``sim_config``, ``source``, ``camera``
+  and ``attempts_per_second``.
+  """
+  if protocol not in ("single", "clutter"):
+    raise ProtocolError(f"protocol: expected single | clutter, got {protocol!r}")
+  scenes = [int(s) for s in scenes]
+  if not scenes:
+    raise ProtocolError("no scenes selected")
+  if protocol == "single":
+    ep = make_episode(dataset, dataset.camera, detector, scenes[0], cfg, sim_cfg)
+    result = single_object(ep, model_ids, progress)
+    text = format_single(result, detector.source)
+  else:
+    result = clutter_protocol(
+      lambda s: make_episode(dataset, dataset.camera, detector, s, cfg, sim_cfg), scenes, progress)
+    text = format_clutter(result, detector.source)
+  result.update(source=detector.source, camera=dataset.camera, config=dataclasses.asdict(cfg),
+                sim_config=dataclasses.asdict(sim_cfg),
+                attempts_per_second=(result["attempts"] / result["seconds"]
+                                     if result["seconds"] > 0 else None))
+  if out is not None:
+    from graspjax.io import atomic_write_text  # noqa: PLC0415
+
+    atomic_write_text(Path(out) / "protocol.json", json.dumps(result, indent=1) + "\n")
+    atomic_write_text(Path(out) / "protocol.md", text + "\n")
+  result["markdown"] = text
+  return result
