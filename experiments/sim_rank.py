@@ -15,6 +15,12 @@ scenes and frames. An evaluate summary must cover the same scenes and frames.
     --frames 16 --frame-stride 16 --top-k 10 --k 1,5,10 --friction 0.4,0.8 --out runs/sim_rank \
     --method 'AVN(RGB)+FAS' DUMP_AVN EVAL_AVN --method 'Random+FAS' DUMP_RANDOM EVAL_RANDOM ...
 
+or, for every row of a study run by `graspjax sweep` (its results.json names each trial's
+dump and evaluate stages; the frames are the ones its evaluations scored):
+
+  python experiments/sim_rank.py --dataset /work/data/small --camera realsense --split test \
+    --study runs/main_small --top-k 10 --out runs/sim_rank_small
+
 Simulations already in OUT (same settings, scenes and frames) are reused, so a rerun
 with one more --method simulates only that one.
 """
@@ -66,10 +72,48 @@ def read_ap(source: str, scenes, frames) -> dict:
           "source": str(path)}
 
 
-def compute_ap(dataset, dump, scenes, frames_arg, stride, out) -> dict:
+def study_methods(study, camera: str) -> list[tuple[str, Path, str]]:
+  """``(label, dump folder, evaluate summary)`` of each trial of a sweep's results.json on
+  ``camera`` (label: the trial's other labels, e.g. its method)."""
+  study = Path(study)
+  path = study / "results.json"
+  if not path.is_file():
+    raise SystemExit(f"--study {study}: no results.json (expected a graspjax sweep output)")
+  out = []
+  for t in json.loads(path.read_text())["trials"]:
+    labels = dict(t.get("labels", {}))
+    if labels.pop("camera", camera) != camera:
+      continue
+    stages = t.get("stages", [])
+    dump = [x for x in stages if x.startswith("dump-")]
+    ev = [x for x in stages if x.startswith("evaluate-")]
+    if len(dump) != 1 or len(ev) != 1:
+      raise SystemExit(f"{path}: trial {t['trial']} has stages {stages}, expected one dump and "
+                       "one evaluate")
+    label = ", ".join(str(v) for v in labels.values()) or t["trial"]
+    out.append((label, study / "stages" / dump[0] / "dump",
+                str(study / "stages" / ev[0] / "out" / "summary.json")))
+  if not out:
+    raise SystemExit(f"{path}: no trials on camera {camera}")
+  return out
+
+
+def summary_frames(summary_path: str) -> list[int]:
+  s = json.loads(Path(summary_path).read_text())
+  frames = {tuple(split["frames"]) for split in s.get("per_image", {}).values()}
+  if len(frames) != 1:
+    raise SystemExit(f"{summary_path}: cannot read which frames it scored (per_image)")
+  return [int(f) for f in frames.pop()]
+
+
+def compute_ap(dataset, dump, scenes, frames, out) -> dict:
   from graspjax.evaluation import scoring
 
-  s = scoring.score_dump(dataset, dump, scenes, frames_arg, stride, out=out, progress=False)
+  stride = frames[1] - frames[0] if len(frames) > 1 else 1
+  if frames != [frames[0] + stride * i for i in range(len(frames))] or frames[0] != 0:
+    raise SystemExit(f"frames {frames}: AP can be computed here only for 0, S, 2S, ... (give "
+                     "an evaluate summary instead)")
+  s = scoring.score_dump(dataset, dump, scenes, len(frames), stride, out=out, progress=False)
   return {"AP": float(s["AP"]), "AP0.8": float(s["AP0.8"]), "AP0.4": float(s["AP0.4"]),
           "source": str(out)}
 
@@ -154,7 +198,9 @@ def main(argv=None) -> int:
   p.add_argument("--allow-partial-split", action="store_true")
   p.add_argument("--frames", type=int, default=0)
   p.add_argument("--frame-stride", type=int, default=1)
-  p.add_argument("--method", nargs="+", action="append", required=True,
+  p.add_argument("--study", default="", help="a graspjax sweep output: every trial on --camera "
+                 "becomes a method (its dump and evaluate stages)")
+  p.add_argument("--method", nargs="+", action="append", default=[],
                  metavar="LABEL DUMP [AP]",
                  help="a method: its label, dump folder and optionally its AP (a number, or an "
                  "evaluate --out folder / summary.json); repeat per method")
@@ -181,7 +227,9 @@ def main(argv=None) -> int:
   if any(k < 1 or k > args.top_k for k in ks):
     raise SystemExit(f"--k {args.k}: each k must be in 1..--top-k ({args.top_k})")
   frictions = parse_floats(args.friction, "--friction")
-  methods = []
+  methods = list(study_methods(args.study, args.camera)) if args.study else []
+  if not methods and not args.method:
+    raise SystemExit("give --method LABEL DUMP [AP] (repeat) or --study DIR")
   for m in args.method:
     if len(m) not in (2, 3):
       raise SystemExit(f"--method {' '.join(m)}: expected LABEL DUMP [AP]")
@@ -192,7 +240,10 @@ def main(argv=None) -> int:
 
   ds = GraspNetDataset(args.dataset, args.camera)
   scenes = _common.select_scenes(ds, args.split, args.scenes, args.allow_partial_split)
-  frames = scoring.select_frames(ds, scenes, args.frames, args.frame_stride)
+  if args.study and not args.frames:  # the frames the study's evaluations scored
+    frames = summary_frames(methods[0][2])
+  else:
+    frames = scoring.select_frames(ds, scenes, args.frames, args.frame_stride)
   out = Path(args.out)
   from graspjax.sim import success as success_lib
 
@@ -204,7 +255,7 @@ def main(argv=None) -> int:
     slug = f"m{i}"
     print(f"[{label}] {dump}", flush=True)
     ap = (read_ap(ap_source, scenes, frames) if ap_source is not None
-          else compute_ap(ds, dump, scenes, args.frames, args.frame_stride, out / slug / "eval"))
+          else compute_ap(ds, dump, scenes, frames, out / slug / "eval"))
     entry = {"label": label, "dump": str(dump), **ap, "sim": {}}
     for f in frictions:
       sim_out = out / slug / f"sim_mu{f:g}"

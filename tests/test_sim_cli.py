@@ -344,3 +344,30 @@ def test_sim_rank_script_reports_sim_success_beside_ap_and_the_rank_correlation(
   mtime = (out / "m0" / "sim_mu0.4" / "summary.json").stat().st_mtime_ns
   assert sim_rank.main(common) == 0
   assert (out / "m0" / "sim_mu0.4" / "summary.json").stat().st_mtime_ns == mtime
+
+
+def test_sim_rank_reads_a_studys_trials(tmp_path):
+  import importlib.util
+
+  spec = importlib.util.spec_from_file_location(
+    "sim_rank", Path(__file__).resolve().parents[1] / "experiments" / "sim_rank.py")
+  sim_rank = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(sim_rank)
+  trials = [
+    {"trial": "a", "labels": {"camera": "kinect", "method": "AVN+FAS"},
+     "stages": ["tables-1", "train-2", "dump-3", "evaluate-4"]},
+    {"trial": "b", "labels": {"camera": "realsense", "method": "AVN+FAS"},
+     "stages": ["dump-5", "evaluate-6"]},
+    {"trial": "c", "labels": {"camera": "kinect", "method": "Random+FAS", "seed": 1},
+     "stages": ["dump-7", "evaluate-8"]},
+  ]
+  (tmp_path / "results.json").write_text(json.dumps({"study": "s", "trials": trials}))
+  got = sim_rank.study_methods(tmp_path, "kinect")
+  assert got == [("AVN+FAS", tmp_path / "stages" / "dump-3" / "dump",
+                  str(tmp_path / "stages" / "evaluate-4" / "out" / "summary.json")),
+                 ("Random+FAS, 1", tmp_path / "stages" / "dump-7" / "dump",
+                  str(tmp_path / "stages" / "evaluate-8" / "out" / "summary.json"))]
+  trials[0]["stages"].append("dump-9")
+  (tmp_path / "results.json").write_text(json.dumps({"study": "s", "trials": trials}))
+  with pytest.raises(SystemExit, match="expected one dump and one evaluate"):
+    sim_rank.study_methods(tmp_path, "kinect")
