@@ -10,7 +10,8 @@ For one image (network image: its depth, its K, its AVH ``(G_H, G_W, V*A)``):
    depth (and confidence ``>= min_score``);
 4. candidate = (cell centre back-projected at the cell depth, the class's anchor
    rotation from :func:`graspjax.geometry.class_rotations`), searched by
-   :func:`graspjax.fas.fas`;
+   :func:`graspjax.fas.fas` (``config.search = 'fas'``, the default) or by the authors'
+   released search :func:`graspjax.released.released_search` (``'released'``);
 5. grasp NMS (:func:`graspjax.grasps.nms`, the official rule by default) over the
    survivors, sorted by score.
 
@@ -45,6 +46,7 @@ import numpy as np
 
 from graspjax import fas as fas_lib
 from graspjax import geometry, grasps as grasps_lib
+from graspjax import released as released_lib
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,7 +60,15 @@ class DetectorConfig:
     source: 'avn' | 'gt' | 'random' (see the module docstring).
     min_score: candidates below this confidence are dropped (``-inf``: none).
     tie_break: amplitude of uniform noise added to the AVH to break ties.
-    fas: the Fast Analytic Search settings.
+    fas: the Fast Analytic Search settings (also the decoding's ``fas.cell_depth``).
+    search: how candidates become grasps: 'fas' (default: the paper's Fast Analytic
+      Search, :func:`graspjax.fas.fas`) or 'released' (the authors' released search,
+      :func:`graspjax.released.released_search`: width 0.10 m only, 3 shifts along the
+      camera z axis, density-threshold collision / empty tests on a 5 mm voxel cloud of
+      ``depth``; no ground truth used). Decoding, NMS and the output format are the same
+      either way; with 'released' the output grasps' depth and height are
+      ``released.grasp_depth`` (0.04, as shipped) and ``released.height``.
+    released: the released search's settings (used when ``search='released'``).
     nms: apply grasp NMS.
     nms_translation: m; nms_rotation_deg: degrees; nms_symmetric: also suppress a
       gripper turned by pi about its approach axis (not the official rule).
@@ -80,6 +90,8 @@ class DetectorConfig:
   min_score: float = -math.inf
   tie_break: float = 1e-6
   fas: fas_lib.FASConfig = fas_lib.FASConfig()
+  search: Literal["fas", "released"] = "fas"
+  released: released_lib.ReleasedConfig = released_lib.ReleasedConfig()
   nms: bool = True
   nms_translation: float = 0.03
   nms_rotation_deg: float = 30.0
@@ -90,6 +102,8 @@ class DetectorConfig:
   def __post_init__(self):
     if self.source not in ("avn", "gt", "random"):
       raise ValueError(f"DetectorConfig.source: expected 'avn', 'gt' or 'random', got {self.source!r}")
+    if self.search not in ("fas", "released"):
+      raise ValueError(f"DetectorConfig.search: expected 'fas' or 'released', got {self.search!r}")
     if self.top_k < 1 or self.top_n < 1:
       raise ValueError(f"DetectorConfig: top_k and top_n must be >= 1, got {self.top_k}, {self.top_n}")
 
@@ -161,11 +175,17 @@ def detect_one(depth, K, avh, config: DetectorConfig, key=None) -> grasps_lib.Gr
     keep = planar_view_mask(config.num_views, config.num_angles, config.planar_cone_deg)
     avh = jnp.where(jnp.asarray(keep), avh, -jnp.inf)
   cand = decode(depth, K, avh, config)
-  res = fas_lib.fas(depth, K, cand["point"], cand["rotation"], config.fas, cand["mask"], cand["score"])
+  if config.search == "released":
+    res = released_lib.released_search(depth, K, cand["point"], cand["rotation"], config.released,
+                                       cand["mask"], cand["score"])
+    height, grasp_depth = config.released.height, config.released.grasp_depth
+  else:
+    res = fas_lib.fas(depth, K, cand["point"], cand["rotation"], config.fas, cand["mask"], cand["score"])
+    height, grasp_depth = config.fas.height, config.fas.grasp_depth
   n = config.top_n
   g = grasps_lib.Grasps(
-    score=res.score, width=res.width, height=jnp.full((n,), config.fas.height, jnp.float32),
-    depth=jnp.full((n,), config.fas.grasp_depth, jnp.float32), rotation=res.rotation,
+    score=res.score, width=res.width, height=jnp.full((n,), height, jnp.float32),
+    depth=jnp.full((n,), grasp_depth, jnp.float32), rotation=res.rotation,
     translation=res.translation, object_id=jnp.full((n,), -1, jnp.int32), mask=res.valid,
   )
   if config.nms:

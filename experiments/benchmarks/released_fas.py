@@ -36,6 +36,10 @@ the paper's selection) and must then give graspjax.fas.fas's decisions on covere
 candidates. The only change to the release's computation is that the grasps are
 processed in chunks (``chunk_elements`` grasp-point pairs at a time) to bound memory;
 the release builds one ``(grasps, points, 3)`` array.
+
+graspjax's own jitted version of this search is graspjax/released.py (the detector's
+``DetectorConfig.search = 'released'``); :func:`from_config` sets this port to one of its
+configs, and tests/test_released.py checks that the two agree.
 """
 
 from __future__ import annotations
@@ -86,6 +90,19 @@ class ReleasedSearch:
 
 
 SHIPPED = ReleasedSearch()
+
+
+def from_config(config) -> ReleasedSearch:
+  """This port set to a :class:`graspjax.released.ReleasedConfig` (the jitted search of
+  ``DetectorConfig.search = 'released'``): the same grid, shift axis, boxes, density
+  thresholds, voxel size and selection; the port is that search's slow numpy twin
+  (float64, the whole voxel cloud per grasp, no buffers)."""
+  return ReleasedSearch(
+    widths=tuple(config.widths), deltas=tuple(config.deltas), shift=config.shift,
+    grasp_depth=config.grasp_depth, height=config.height, finger_width=config.finger_width,
+    finger_length=config.finger_length, approach_dist=config.approach_dist, rule="density",
+    collision_thresh=config.collision_thresh, empty_thresh=config.empty_thresh,
+    voxel=config.voxel, select=config.select)
 
 
 def paper_grid(search: ReleasedSearch = SHIPPED) -> ReleasedSearch:
