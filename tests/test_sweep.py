@@ -649,17 +649,22 @@ def test_noise_decomposition_sweep_feeds_network_and_fas_the_right_datasets(tiny
                                            "frame_stride=128"],
                   backend=load_backend(f"{backend}:make"), progress=False)
   results = sweep.run()
-  assert len(results) == 2 * 2 * 4 * 4                   # camera x method x model x where (1 seed)
+  # camera x (AVN(RGB): 4 models x clean/fas/both + the iid network control;
+  #           AVN(depth): 4 models x clean/network/fas/both), one seed
+  assert len(results) == 2 * (4 * 3 + 1 + 4 * 4)
   log = _calls(calls)
   trains = [c for c in log if c["kind"] == "train"]
   assert sorted((c["camera"], c["modality"]) for c in trains) == sorted(
     (c, m) for c in ("realsense", "kinect") for m in ("rgb", "depth"))
   dumps = {Path(c["out"]).parent.name: c for c in log if c["kind"] == "dump"}
-  assert len(dumps) == 2 * 2 * (1 + 3 * 4)               # the clean dump is shared by the 4 models
+  # one clean dump per camera and method (shared by the 4 models); AVN(RGB)'s both = its fas
+  assert len(dumps) == 2 * ((1 + 4 + 1) + (1 + 3 * 4))
   noisy_keys = {}
   for plan in sweep.plans:
     labels = dict(plan.trial.labels)
     where, model, camera = labels["where"], labels["model"], labels["camera"]
+    rgb = labels["method"] == "AVN(RGB)+FAS"
+    assert not (rgb and where == "network" and model != "iid")
     call = dumps[plan.dump.key]
     assert call["camera"] == camera and call["trained"]["camera"] == camera
     assert call["trained"]["modality"] == {"AVN(RGB)+FAS": "rgb", "AVN(depth)+FAS": "depth"}[labels["method"]]
@@ -671,11 +676,12 @@ def test_noise_decomposition_sweep_feeds_network_and_fas_the_right_datasets(tiny
       continue
     noisy_dir = str(sweep.context().output(plan.noisy))
     noisy_keys.setdefault((camera, model), set()).add(plan.noisy.key)
-    noised = {"network": (net,), "fas": (fas,), "both": (net, fas)}[where]
-    assert {"network": clean(fas), "fas": clean(net), "both": True}[where]
-    assert call["network_dataset"] == (str(tiny_dataset) if where == "fas" else noisy_dir)
+    on = "fas" if rgb and where == "both" else where   # the RGB network reads no depth
+    noised = {"network": (net,), "fas": (fas,), "both": (net, fas)}[on]
+    assert {"network": clean(fas), "fas": clean(net), "both": True}[on]
+    assert call["network_dataset"] == (str(tiny_dataset) if on == "fas" else noisy_dir)
     assert call["search_dataset"] == {"network": str(tiny_dataset), "fas": noisy_dir,
-                                      "both": None}[where]
+                                      "both": None}[on]
     for m in noised:
       assert m["added"] == 0                            # invalid pixels stay invalid
       if model == "holes":                              # holes only: values untouched
@@ -688,13 +694,15 @@ def test_noise_decomposition_sweep_feeds_network_and_fas_the_right_datasets(tiny
   # the table: AVN(RGB) reads no depth, so its network column equals its clean column
   md = (tmp_path / "wd" / "results.md").read_text()
   assert "| camera / method / model | clean | network | fas | both |" in md
+  cell = lambda x: None if x.strip() == "-" else float(x)  # noqa: E731
   rows = {tuple(l.strip("|").split("|")[0].strip().split(" ", 2)):
-          [float(x) for x in l.strip("|").split("|")[1:]] for l in md.split("**AP per split**")[0].splitlines()
+          [cell(x) for x in l.strip("|").split("|")[1:]] for l in md.split("**AP per split**")[0].splitlines()
           if l.startswith("| realsense") or l.startswith("| kinect")}
   assert len(rows) == 16
   for (camera, method, model), (c, n, f, b) in rows.items():
     if method == "AVN(RGB)+FAS":
-      assert n == c and f < c and b == f
+      assert (n == c) if model == "iid" else (n is None)
+      assert f < c and b == f
     else:
       assert n < c and f < c and b < min(n, f), (camera, method, model, c, n, f, b)
 

@@ -15,12 +15,19 @@ another) and replaces the i.i.d. noise with structured sensor-like models
   0.8) and on dark surfaces (luminance < 0.15, probability 0.7).
 
 Methods: AVN(RGB)+FAS and AVN(depth)+FAS, each camera's model trained on that camera's
-clean frames. AVN(RGB) never reads depth, so its ``network`` column is a control: it
-must equal ``clean`` (the same FAS on the same clean depth). The ``clean`` column of every
-noise model is the same noise-free trial (shared stages: computed once).
+clean frames, with the seeds of study_common.SEEDS (one at ``tiny``). The ``clean`` column
+of every noise model is the same noise-free trial (shared stages: computed once).
+
+AVN(RGB) never reads depth, which saves dumps without losing a measurement: its
+``network`` column is run once, for ``iid``, as the control that must equal ``clean``
+(the same FAS on the same clean depth; '-' for the other models), and its ``both`` trials
+run the ``fas`` trials' stages (the same RGB to the network, the same noisy depth to FAS:
+the same inputs, so one dump). At ``small`` this leaves 114 dumps and evaluations
+(instead of 156) and 12 trainings (RGB and depth AVNs per camera and seed; the RGB ones
+are study_main's, the realsense depth ones study_noise's when they share a stage store).
 
   graspjax sweep experiments/configs/study_noise_decomposition.py:small \\
-    --stages runs/sweeps/stages --set frames=8 --set frame_stride=32
+    --stages runs/sweeps/stages --set frames=4 --set frame_stride=64
 """
 
 import importlib.util
@@ -65,6 +72,27 @@ METHODS = (
 )
 
 
+def trials(scale: str, seeds) -> tuple[Trial, ...]:
+  """camera x method x model x where x seed, less AVN(RGB)'s redundant dumps (see the
+  module docstring): labels as axes would give them, so tables average the seeds."""
+  out = []
+  for camera in common.camera_values("both"):
+    for method in METHODS:
+      rgb = method.label == "AVN(RGB)+FAS"
+      for model in noise_models(scale):
+        for where in WHERE:
+          if rgb and where.label == "network" and model.label != "iid":
+            continue                                 # the control, once per camera and seed
+          where_set = ("noise_on=fas",) if rgb and where.label == "both" else where.overrides
+          for seed in common.seed_axis(seeds).values:
+            labels = (("camera", camera.label), ("method", method.label), ("model", model.label),
+                      ("where", where.label), ("seed", seed.label))
+            out.append(Trial("__".join(f"{k}={v}" for k, v in labels),
+                             camera.overrides + method.overrides + model.overrides + where_set
+                             + seed.overrides, labels))
+  return tuple(out)
+
+
 def get_config(scale: str = "small") -> StudyConfig:
   seeds = (0,) if scale == "tiny" else common.SEEDS
   return StudyConfig(
@@ -72,15 +100,11 @@ def get_config(scale: str = "small") -> StudyConfig:
     description="AP (mean over seen/similar/novel, percent) with test-depth noise on the "
     "network input only, on FAS only, or on both, for four noise models (iid, std growing "
     "with z^2, spatially correlated, holes at depth edges and dark surfaces), per camera; "
-    "each camera's AVNs are trained on its clean frames.",
+    "each camera's AVNs are trained on its clean frames. AVN(RGB) reads no depth: its "
+    "network column is measured for iid only (a control: it must equal clean) and its both "
+    "column is its fas trial (the same inputs).",
     base=common.base(scale),
-    axes=(
-      Axis("camera", common.camera_values("both")),
-      Axis("method", METHODS),
-      Axis("model", noise_models(scale)),
-      Axis("where", WHERE),
-      common.seed_axis(seeds),
-    ),
+    trials=trials(scale, seeds),
     tables=(
       TableSpec("AP (mean of splits): noise on the network input, on FAS, on both",
                 rows=("camera", "method", "model"), cols=("where",), metrics=("AP",),

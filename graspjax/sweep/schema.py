@@ -82,7 +82,8 @@ class ExperimentConfig:
   """For sources gt / random, search the AVH grid the AVN is trained on (the train
   config's image size, V and A), so every candidate source works at one resolution."""
   test_depth_noise: float = 0.0
-  """Std (metres) of Gaussian noise added to every valid test depth pixel (0 = none)."""
+  """Std (metres) of Gaussian noise added to every valid test depth pixel (0 = none): the
+  ``sigma`` of the noise model (i.i.d. by default; ``noise_set`` picks another)."""
   noise_seed: int = 0
   """Seed of the depth noise (the same noise for every trial at one level)."""
   noise_set: tuple[str, ...] = ()
