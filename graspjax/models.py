@@ -19,6 +19,7 @@ from typing import Any, Callable
 
 TRAINERS: dict[str, str] = {
   "graspjax.train.TrainConfig": "graspjax.train:train",
+  "graspjax.softfas_train.SoftFASTrainConfig": "graspjax.softfas_train:train",  # AVN + soft-FAS loss
   "graspjax.pointnet.train.PointNetTrainConfig": "graspjax.pointnet.train:train",
   "graspjax.planar.train.GGCNNTrainConfig": "graspjax.planar.train:train",
   "graspjax.planar.train.ChuTrainConfig": "graspjax.planar.train:train",

@@ -561,16 +561,41 @@ def write_config(workdir: Path, config: TrainConfig) -> None:
     atomic_write_text(workdir / "config.json", config_lib.to_json(config) + "\n")
 
 
+RUN_EXTENSIONS: dict[str, str] = {
+  "softfas": "graspjax.softfas_train:restore_for_inference",
+}
+"""Top-level ``config.json`` keys of AVN runs whose trainer extends this one (a
+:class:`TrainConfig` subclass adding that field, with its own checkpointed state) ->
+``"module:function"`` restoring such a run for inference. :func:`load_run_config` returns
+their :class:`TrainConfig` part and :func:`restore_for_inference` hands them to the
+function, so ``graspjax dump`` and the sweep read them as AVN runs."""
+
+
+def _run_extension(workdir: str | os.PathLike) -> str | None:
+  """The :data:`RUN_EXTENSIONS` key ``workdir/config.json`` carries, or None."""
+  path = Path(workdir) / "config.json"
+  if not path.is_file():
+    return None
+  data = json.loads(path.read_text())
+  found = [k for k in RUN_EXTENSIONS if isinstance(data, dict) and k in data]
+  return found[0] if found else None
+
+
 def load_run_config(workdir: str | os.PathLike) -> TrainConfig:
-  """The :class:`TrainConfig` a run wrote to ``workdir/config.json``."""
+  """The :class:`TrainConfig` a run wrote to ``workdir/config.json`` (of an extended run,
+  see :data:`RUN_EXTENSIONS`: its :class:`TrainConfig` fields)."""
   path = Path(workdir) / "config.json"
   if not path.is_file():
     raise FileNotFoundError(f"{path} does not exist: not a `graspjax train` workdir")
+  extension = _run_extension(workdir)
+  if extension is not None:
+    data = json.loads(path.read_text())
+    return config_lib.from_dict(TrainConfig, {k: v for k, v in data.items() if k != extension})
   return config_lib.from_json(TrainConfig, path.read_text())
 
 
 def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=None, make_eval_iterator=None,
-          tables=None, eval_tables=None) -> dict:
+          tables=None, eval_tables=None, make_state=None, make_step=None) -> dict:
   """Train (or resume) in ``workdir``; returns the final metrics (and eval summary).
 
   Layout: ``config.json`` (resolved config), ``metrics.jsonl`` (one JSON object per
@@ -584,6 +609,11 @@ def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=Non
     tables, eval_tables: device table stores of the train / eval split for batches
       that carry ``table_index``; default (None): loaded by :func:`load_label_tables`
       when ``data.labels == 'store'``.
+    make_state, make_step: for trainers that extend the AVN's (a
+      :class:`TrainConfig` subclass, e.g. :mod:`graspjax.softfas_train`): ``make_state
+      (config, mesh) -> (state, shardings)`` (default :func:`create_state`) and
+      ``make_step(config, shardings) -> step`` (default :func:`make_train_step`). The
+      state must carry ``step``, ``params`` and ``batch_stats`` (what evaluation reads).
 
   Raises: :class:`NonFiniteLossError` on a NaN/inf loss (naming the step).
   """
@@ -607,13 +637,13 @@ def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=Non
   if eval_tables is None and make_eval_iterator is not None and config.eval_split:
     eval_tables = load_label_tables(config, mesh, config.eval_split)
 
-  state, shardings = create_state(config, mesh)
+  state, shardings = (make_state or create_state)(config, mesh)
   ckpt = Checkpointer(workdir / "checkpoints", max_to_keep=config.keep_checkpoints)
   start = ckpt.latest_step()
   if start is not None:
     state = ckpt.restore(start, abstract_with_sharding(state, shardings), train_iterator)
   start = int(jax.device_get(state.step))
-  step_fn = make_train_step(config, shardings)
+  step_fn = (make_step or make_train_step)(config, shardings)
   eval_fn = jax.jit(functools.partial(eval_step, config=config))
   rng = jax.random.key(config.seed + 1)
   writer = _MetricsWriter(workdir / "metrics.jsonl")
@@ -703,6 +733,12 @@ def restore_for_inference(workdir: str | os.PathLike, step: int | None = None) -
   """
   from graspjax.checkpoint import Checkpointer, abstract_with_sharding
 
+  extension = _run_extension(workdir)
+  if extension is not None:
+    import importlib  # noqa: PLC0415
+
+    module, _, name = RUN_EXTENSIONS[extension].partition(":")
+    return getattr(importlib.import_module(module), name)(workdir, step)
   config = load_run_config(workdir)
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
   device = jax.local_devices()[0]
