@@ -41,22 +41,27 @@ class Scripted:
 
   source = "scripted"
 
-  def __init__(self, dz: float | None = 0.0):
-    self.dz, self.calls = dz, []
+  def __init__(self, dz: float | None = 0.0, table_first: bool = False):
+    self.dz, self.table_first, self.calls = dz, table_first, []
 
   def __call__(self, rgb, depth, K, model_ids, poses, cam_to_world, seed):
     self.calls.append((rgb.shape, float((depth > 0).mean()), list(model_ids), seed))
     if self.dz is None:
       return np.zeros((0, 17), np.float32)
     p = np.asarray(poses)[0]
-    R = TOP_NARROW
-    t = np.array([p[0, 3], p[1, 3], BOX[2] - 0.01 + self.dz])
     inv = np.linalg.inv(cam_to_world)
-    row = np.zeros(17, np.float32)
-    row[0], row[1], row[2], row[3] = 0.9, 0.06, 0.02, 0.03
-    row[4:13] = (inv[:3, :3] @ R).reshape(9)
-    row[13:16] = inv[:3, :3] @ t + inv[:3, 3]
-    return row[None]
+    grasps = [(0.9, [p[0, 3], p[1, 3], BOX[2] - 0.01 + self.dz])]
+    if self.table_first:  # a better scored grasp on the table top, 10 cm beside the box
+      grasps = [(0.8, grasps[0][1]), (0.95, [p[0, 3] + 0.1, p[1, 3], 0.0])]
+    rows = []
+    for score, t in grasps:
+      row = np.zeros(17, np.float32)
+      row[0], row[1], row[2], row[3] = score, 0.06, 0.02, 0.03
+      row[4:13] = (inv[:3, :3] @ TOP_NARROW).reshape(9)
+      row[13:16] = inv[:3, :3] @ np.asarray(t) + inv[:3, 3]
+      rows.append(row)
+    rows = np.stack(rows)
+    return rows[np.argsort(-rows[:, 0], kind="stable")]
 
 
 def test_clutter_lifts_and_removes_the_box_and_the_table_is_clear(box_episode):
@@ -88,6 +93,19 @@ def test_clutter_stops_at_the_failure_and_attempt_limits(box_episode, dz, consec
   # each attempt renders anew, from a view and detector seed drawn for that attempt
   assert len(ep.detector.calls) == attempts
   assert len({c[3] for c in ep.detector.calls}) == attempts
+
+
+@pytest.mark.parametrize("min_height, reason", [(0.0, "collision"), (0.01, "ok")])
+def test_min_height_drops_grasps_on_the_table_before_the_best_is_chosen(box_episode, min_height,
+                                                                        reason):
+  ep = box_episode
+  ep.detector = Scripted(0.0, table_first=True)
+  ep.cfg = P.ProtocolConfig(min_height=min_height, consecutive_failures=1)
+  res = P.clutter(ep, 0)
+  rec = res["records"][0]
+  assert rec["reason"] == reason and rec["detected"] == 2
+  assert rec["grasps"] == (2 if min_height == 0 else 1)
+  assert rec["score"] == pytest.approx(0.95 if min_height == 0 else 0.8)
 
 
 def test_settle_keeps_a_resting_box_and_drops_a_lifted_one(box_episode):
@@ -145,6 +163,8 @@ def test_bad_settings_and_sources_are_refused(box_episode):
     P.ProtocolConfig(attempts=0)
   with pytest.raises(ValueError, match="ProtocolConfig.settle_time: expected > 0"):
     P.ProtocolConfig(settle_time=0.0)
+  with pytest.raises(ValueError, match="ProtocolConfig.min_height: expected >= 0"):
+    P.ProtocolConfig(min_height=-0.01)
   with pytest.raises(P.ProtocolError, match="expected avn | gt | random"):
     P.Detector("pointnet", box_episode.dataset, "kinect")
   with pytest.raises(P.ProtocolError, match="source avn needs --checkpoint"):

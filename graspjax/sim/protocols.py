@@ -78,6 +78,9 @@ class ProtocolConfig:
     attempts_per_object: clutter stops after ``ceil(this * objects)`` attempts.
     workspace: objects whose centre leaves ``|x|, |y| <= workspace`` (m) or sinks below
       the table top are lost.
+    min_height: grasps whose centre lies less than this above the table top (m) are
+      dropped before the best is chosen, as a robot's workspace filter removes the table
+      plane (0: off, the detector's own best grasp is executed).
   """
 
   seed: int = 0
@@ -89,8 +92,11 @@ class ProtocolConfig:
   consecutive_failures: int = 3
   attempts_per_object: float = 2.0
   workspace: float = 0.45
+  min_height: float = 0.0
 
   def __post_init__(self):
+    if not self.min_height >= 0:
+      raise ValueError(f"ProtocolConfig.min_height: expected >= 0, got {self.min_height}")
     for name in ("objects", "attempts", "consecutive_failures"):
       if getattr(self, name) < 1:
         raise ValueError(f"ProtocolConfig.{name}: expected >= 1, got {getattr(self, name)}")
@@ -216,7 +222,8 @@ def dataset_render_config(root):
 
 
 def render_frame(assets: Sequence[ObjectAsset], poses, cam_to_world, view: View, camera: str,
-                 render_cfg, sensor_cfg, scene_rng_seed, frame_rng) -> tuple[np.ndarray, np.ndarray]:
+                 render_cfg, sensor_cfg, scene_rng_seed,
+                 frame_rng) -> tuple[np.ndarray, np.ndarray]:
   """RGB-D of the tabletop now, as the dataset's sensor would record it.
 
   Args:
@@ -232,9 +239,9 @@ def render_frame(assets: Sequence[ObjectAsset], poses, cam_to_world, view: View,
   """
   from data_tools import render, sensors  # noqa: PLC0415
 
-  r = render.SceneRenderer([a.mesh for a in assets], np.asarray(poses, np.float64).reshape(-1, 4, 4),
-                           [a.albedo for a in assets], np.random.default_rng(scene_rng_seed),
-                           render_cfg)
+  poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+  r = render.SceneRenderer([a.mesh for a in assets], poses, [a.albedo for a in assets],
+                           np.random.default_rng(scene_rng_seed), render_cfg)
   fr = r.render(np.asarray(cam_to_world, np.float64), view.K, view.hw, camera, frame_rng)
   depth = sensors.simulate(camera, fr, view.K, frame_rng, sensor_cfg)
   depth = sensors.depth_to_png_mm(depth).astype(np.float32) / 1000.0
@@ -432,9 +439,10 @@ class Episode:
     """One attempt on the objects ``assets`` at ``poses`` (``sim`` holds exactly them):
     render from a random recorded view, detect, execute the best grasp.
 
-    Returns: ``{"view", "grasps", "score", "success", "reason", "object" (scene index of
-    the lifted object, -1 none), "model_id", "rise", "seconds"}``; ``sim.data`` holds the
-    state after the attempt.
+    Returns: ``{"view", "detected" (grasps returned), "grasps" (left after
+    ``min_height``), "score", "success", "reason", "object" (scene index of the lifted
+    object, -1 none), "model_id", "rise", "seconds"}``; ``sim.data`` holds the state
+    after the attempt.
     """
     t0 = time.perf_counter()
     view = int(rng.integers(len(self.view.poses)))
@@ -443,10 +451,14 @@ class Episode:
                               self.sensor_cfg, scene_seed, rng)
     rows = self.detector(rgb, depth, self.view.K, [a.model_id for a in assets], poses, cam,
                          int(rng.integers(2**31)))
-    rec = {"view": view, "grasps": int(len(rows)), "score": None, "success": False,
-           "reason": "no_grasp", "object": -1, "model_id": -1, "rise": 0.0}
+    detected = len(rows)
+    R, t = attempt_lib.grasp_to_world(rows, cam)
+    if self.cfg.min_height > 0:
+      keep = t[:, 2] >= self.cfg.min_height
+      rows, R, t = rows[keep], R[keep], t[keep]
+    rec = {"view": view, "detected": int(detected), "grasps": int(len(rows)), "score": None,
+           "success": False, "reason": "no_grasp", "object": -1, "model_id": -1, "rise": 0.0}
     if len(rows):
-      R, t = attempt_lib.grasp_to_world(rows[:1], cam)
       sim.set_object_poses(poses)
       out = attempt_lib.execute(sim, R[0], t[0], float(rows[0, 1]), float(rows[0, 3]))
       rec.update(score=float(rows[0, 0]), success=bool(out.success), reason=out.reason,
@@ -634,9 +646,9 @@ def format_clutter(result: dict, label: str = "") -> str:
            "| scene | objects | lifted | lost | attempts | success rate | completion | stop |",
            "|---|---:|---:|---:|---:|---:|---:|---|"]
   for r in result["scenes"]:
-    lines.append(f"| {r['scene']:04d} | {len(r['objects'])} | {len(r['lifted'])} | {len(r['lost'])} "
-                 f"| {r['attempts']} | {_pct(r['success_rate'])} | {_pct(r['completion'])} | "
-                 f"{r['stop']} |")
+    lines.append(f"| {r['scene']:04d} | {len(r['objects'])} | {len(r['lifted'])} | "
+                 f"{len(r['lost'])} | {r['attempts']} | {_pct(r['success_rate'])} | "
+                 f"{_pct(r['completion'])} | {r['stop']} |")
   lines.append(f"| all | {result['objects']} | {result['lifted']} | "
                f"{sum(len(r['lost']) for r in result['scenes'])} | {result['attempts']} | "
                f"{_pct(result['success_rate'])} | {_pct(result['completion'])} | "
