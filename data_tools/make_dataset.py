@@ -407,7 +407,11 @@ def _check_config(out: Path, cfg: DatasetConfig, seed: int) -> None:
   want = {"config": config_lib.to_dict(cfg), "seed": int(seed)}
   if path.exists():
     have = json.loads(path.read_text())
-    if have.get("config") != want["config"] or have.get("seed") != want["seed"]:
+    try:  # a field added since (with its default) does not make an old dataset another one
+      have_config = config_lib.to_dict(config_lib.from_dict(DatasetConfig, have.get("config", {})))
+    except (config_lib.ConfigError, TypeError, ValueError):
+      have_config = have.get("config")
+    if have_config != want["config"] or have.get("seed") != want["seed"]:
       raise ValueError(
         f"{path}: this folder was made with a different config or seed "
         f"(preset {have.get('config', {}).get('name')!r}, seed {have.get('seed')}); "

@@ -8,9 +8,12 @@ the scene layout, renderer, sensors and collision labels. Presets:
   test_seen 100), 160x90 images, 16 grasp points per object.
 * ``tiny``: tests and the demo: one train scene plus one scene per test split,
   320x180 images, 8 objects (4 train, 2 similar, 2 novel) with 32 grasp points.
-* ``small``: CPU experiments: 16 train scenes (4,096 training images per camera) and 2
-  scenes per test split, 24 objects with 128 grasp points, 320x180 images (~40 min on
-  2 cores; experiments/RESULTS.md).
+* ``small``: CPU experiments, GraspNet-like layouts (:data:`SMALL_SCENE`: 6-10 objects
+  per scene spread towards the frame's edges): 16 train scenes (4,096 training images per
+  camera) and 4 scenes per test split, 32 objects (16 train, 8 similar, 8 novel) with 128 grasp points, 320x180 images
+  (generation cost in experiments/RESULTS.md).
+* ``small_v1``: ``small`` as it was until session 4 (3-6 objects within 0.14 m of the
+  table centre, 2 scenes per test split, ~37 min on 2 cores); earlier results name it.
 * ``standard``: accelerator studies: the full 190 scenes and 88 objects, 640x360.
 
 Every preset keeps 256 frames per scene per camera (graspnetAPI hard-codes 256).
@@ -96,6 +99,15 @@ class DatasetConfig:
     return self
 
 
+SMALL_SCENE = SceneConfig(num_objects=(6, 10), region_radius=0.15, region_aspect=2.0,
+                          cap_azimuth_deg=(-120.0, -60.0))
+"""`small`'s layout, GraspNet-like: 6-10 objects on an ellipse of semi-axes 0.30 m (table x,
+the image's horizontal axis) x 0.15 m, seen from a cap of azimuths -120..-60 degrees, so
+objects reach the realsense frame's left and right edges (about 8% of the object centres
+fall outside the old 4:3 centre crop, none with ``small_v1``'s 0.14 m disc; the wide kinect
+frame keeps every object inside its crop, as GraspNet's do)."""
+
+
 PRESETS: dict[str, DatasetConfig] = {
   "test": DatasetConfig(
     name="test",
@@ -118,8 +130,8 @@ PRESETS: dict[str, DatasetConfig] = {
     grasp_points=32,
     scene=SceneConfig(num_objects=(1, 3)),
   ),
-  "small": DatasetConfig(
-    name="small",
+  "small_v1": DatasetConfig(  # `small` of sessions 1-4: kept so their results can be rerun
+    name="small_v1",
     num_train_objects=16,
     num_similar_objects=4,
     num_novel_objects=4,
@@ -129,6 +141,19 @@ PRESETS: dict[str, DatasetConfig] = {
     test_novel_scenes=2,
     image_wh=(320, 180),
     grasp_points=128,
+  ),
+  "small": DatasetConfig(
+    name="small",
+    num_train_objects=16,
+    num_similar_objects=8,  # 6-10 objects per scene need pools of 8+ (a scene caps at its pool)
+    num_novel_objects=8,
+    train_scenes=16,
+    test_seen_scenes=4,
+    test_similar_scenes=4,
+    test_novel_scenes=4,
+    image_wh=(320, 180),
+    grasp_points=128,
+    scene=SMALL_SCENE,
   ),
   "standard": DatasetConfig(
     name="standard",

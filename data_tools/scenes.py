@@ -52,7 +52,12 @@ class SceneConfig:
 
   Attributes:
     num_objects: (min, max) objects per scene (inclusive), capped by the pool size.
-    region_radius: objects' centres lie in a disc of this radius (m) around the origin.
+    region_radius: objects' centres lie in a disc of this radius (m) around the origin
+      (an ellipse when ``region_aspect != 1``).
+    region_aspect: the region's semi-axis along table x over its semi-axis along table y
+      (``region_radius``). With the camera cap centred on azimuth -90 degrees (cameras on
+      the -y side), table x is the image's horizontal axis, so an aspect near the frame's
+      16:9 spreads objects towards the left and right edges as GraspNet's scenes do.
     margin: minimum gap (m) between the xy footprints of two objects.
     max_tries: placement attempts per object before it is left out of the scene.
     num_frames: camera poses per scene per camera (graspnetAPI hard-codes 256).
@@ -67,6 +72,7 @@ class SceneConfig:
 
   num_objects: tuple[int, int] = (3, 6)
   region_radius: float = 0.14
+  region_aspect: float = 1.0
   margin: float = 0.01
   max_tries: int = 200
   num_frames: int = NUM_FRAMES
@@ -322,7 +328,7 @@ def place_objects(
       centre = 0.5 * (verts[:, :2].min(0) + verts[:, :2].max(0))
       r = cfg.region_radius * np.sqrt(rng.uniform())
       phi = rng.uniform(0.0, 2.0 * np.pi)
-      shift = np.array([r * np.cos(phi), r * np.sin(phi)]) - centre
+      shift = np.array([cfg.region_aspect * r * np.cos(phi), r * np.sin(phi)]) - centre
       t[:2, 3] += shift
       hull = _convex_hull_2d(verts[candidates[k], :2] + shift)
       if all(not footprints_overlap(hull, h, cfg.margin) for h in hulls):

@@ -124,8 +124,17 @@ def to_dict(cfg) -> dict:
   return out
 
 
+LEGACY_DEFAULTS = "__legacy_defaults__"
+"""Class attribute of a config dataclass: ``{field: value}`` used by :func:`from_dict` when a
+saved dict lacks ``field``, i.e. was written before the field existed, and the field's
+default would change what the saved config meant (``PipelineConfig.frame``: old models
+were trained on centre crops)."""
+
+
 def from_dict(cls, data: dict, prefix: str = ""):
-  """Rebuild config class ``cls`` from :func:`to_dict` output; unknown keys are errors."""
+  """Rebuild config class ``cls`` from :func:`to_dict` output; unknown keys are errors.
+
+  A missing key takes the class's default, or its :data:`LEGACY_DEFAULTS` entry."""
   fields = _fields(cls)
   unknown = set(data) - set(fields)
   if unknown:
@@ -133,6 +142,8 @@ def from_dict(cls, data: dict, prefix: str = ""):
       f"{prefix or cls.__name__}: unknown field(s) {sorted(unknown)}; "
       f"{cls.__name__} has {sorted(fields)}"
     )
+  legacy = getattr(cls, LEGACY_DEFAULTS, {})
+  data = {**{k: v for k, v in legacy.items() if k not in data}, **data}
   kwargs = {}
   for name, value in data.items():
     where = f"{prefix}.{name}" if prefix else name

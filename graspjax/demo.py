@@ -121,7 +121,8 @@ def predict_avh(checkpoint: Path, rgb: np.ndarray, depth: np.ndarray,
   from graspjax.data.frames import network_frame  # noqa: PLC0415
 
   model = inference.load_model(checkpoint)
-  rgb_n, depth_n, K_n = network_frame(rgb, depth, K, tuple(int(x) for x in model.config.data.image_wh))
+  rgb_n, depth_n, K_n = network_frame(rgb, depth, K, tuple(int(x) for x in model.config.data.image_wh),
+                                     model.config.data.frame)
   return np.asarray(model.predict_avh(rgb_n, depth_n, K_n), np.float32), rgb_n
 
 

@@ -254,6 +254,30 @@ def search_box(config: FASConfig) -> tuple[np.ndarray, np.ndarray]:
   return lo, hi
 
 
+REFERENCE_FOCAL = 252.0
+"""Focal length (pixels) at which :class:`FASConfig`'s default ``window`` and
+``max_points`` were measured (the 288x384 network frame, candidates at 0.35-0.8 m)."""
+
+
+def scale_to_focal(config: FASConfig, K, reference_focal: float = REFERENCE_FOCAL) -> FASConfig:
+  """``config`` with ``window`` and ``max_points`` scaled from ``reference_focal`` to the
+  focal length of ``K`` (the larger of fx, fy): a window spans the same metric extent
+  when it grows with f, and the points of the search volume grow with f^2. Rounded up to
+  16 px and 1,024 rows; never below the given sizes (a lower focal length keeps them).
+
+  Full-resolution frames need it: the defaults cover 99.4% of candidates at f = 252 px;
+  a 1280x720 RealSense frame has f = 927 px (window 416, 41,984 points), 640x360 463 px
+  (208, 11,264). Coverage and cost per size: ``experiments/benchmarks/fas.py --compare``.
+  """
+  K = np.asarray(K, np.float64)
+  s = max(float(K[0, 0]), float(K[1, 1])) / float(reference_focal)
+  if s <= 1:
+    return config
+  window = int(-(-config.window * s // 16) * 16)
+  max_points = int(-(-config.max_points * s * s // 1024) * 1024) if config.max_points > 0 else 0
+  return dataclasses.replace(config, window=window, max_points=max_points)
+
+
 def required_window(config: FASConfig, K, image_hw, min_depth: float) -> int:
   """A window side (pixels) that covers every candidate whose contact point projects
   into the ``image_hw = (H, W)`` image and lies at depth ``>= min_depth`` (m), for any

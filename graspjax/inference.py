@@ -8,14 +8,22 @@
 * :func:`predict_frame`: grasps ``(N, 17)`` of one checked frame;
 * :func:`dump`: every selected frame of a dataset -> ``OUT/scene_XXXX/<camera>/NNNN.npy``
   (resumable; frames are read ahead in a thread while the detector runs; ``N`` frames go
-  through one jitted detector call).
+  through one jitted call, the AVN and the detector fused for ``avn``: :func:`avn_detect`).
 
 Candidate sources: ``avn`` (the Angle-View Net's AVH), ``gt`` (the ground-truth AVH
 rasterised from the per-scene grasp tables; only labelled pairs become candidates, see
 :data:`GT_MIN_SCORE`) and ``random`` (random orientations at random valid cells), each
-searched by the same FAS (:mod:`graspjax.detector`). Frames are prepared by
-:func:`graspjax.data.frames.network_frame`; grasps are in the camera frame of the
-original image.
+searched by the same FAS (:mod:`graspjax.detector`).
+
+How a frame reaches the network and FAS (:class:`FrameConfig`, ``--set frame.KEY=VALUE``):
+the network sees the whole frame resized to its input size (aspect not kept, as the paper
+does; ``frame.mode=crop``: the centred crop of its aspect ratio, as sessions 1-4 did),
+:func:`graspjax.data.frames.network_frame`; FAS searches the same region of the frame at
+the frame's own resolution (``frame.fas_stride`` decimates it;
+:func:`graspjax.data.frames.search_frame`), with its window and point buffer scaled to that
+resolution's focal length (:func:`graspjax.fas.scale_to_focal`). ``frame.fas_input=network``
+searches the network-resolution depth instead (sessions 1-4). Grasps are in the camera
+frame of the original image either way.
 """
 
 from __future__ import annotations
@@ -58,6 +66,43 @@ def trained(source: str) -> bool:
 
 
 @dataclasses.dataclass(frozen=True)
+class FrameConfig:
+  """How a frame reaches the network and the search.
+
+  Attributes:
+    mode: ``resize`` (the whole frame, aspect not kept; default) or ``crop`` (the centred
+      crop of the network's aspect ratio); for ``avn`` it is the model's
+      (``PipelineConfig.frame``), so training and inference agree.
+    fas_input: ``frame`` (default): FAS searches the frame's own depth over that region,
+      at its resolution; ``network``: the network-resolution depth (nearest resize).
+    fas_stride: with ``fas_input=frame``, search every ``fas_stride``-th pixel (point
+      spacing ``z * fas_stride / f``; see :func:`graspjax.data.frames.search_frame`).
+    fas_window: ``focal`` (default): ``fas.window`` and ``fas.max_points`` are sizes at
+      :data:`graspjax.fas.REFERENCE_FOCAL` and grow with the searched image's focal length
+      (:func:`graspjax.fas.scale_to_focal`); ``fixed``: used as given.
+  """
+
+  mode: str = "resize"
+  fas_input: str = "frame"
+  fas_stride: int = 1
+  fas_window: str = "focal"
+
+  def __post_init__(self):
+    for name, allowed in (("mode", frames_lib.FRAME_MODES), ("fas_input", ("frame", "network")),
+                          ("fas_window", ("focal", "fixed"))):
+      if getattr(self, name) not in allowed:
+        raise config_lib.ConfigError(f"frame.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+    if self.fas_stride < 1:
+      raise config_lib.ConfigError(f"frame.fas_stride: expected an integer >= 1, got {self.fas_stride}")
+
+
+LEGACY_FRAME = FrameConfig(mode="crop", fas_input="network", fas_window="fixed")
+"""Sessions 1-4's frame handling (centred crop; FAS on the network-resolution depth with
+the window and buffer as given): ``--set frame.mode=crop --set frame.fas_input=network
+--set frame.fas_window=fixed``."""
+
+
+@dataclasses.dataclass(frozen=True)
 class DumpConfig:
   """What a dump depends on (besides the dataset, the model and the grasp tables).
 
@@ -70,9 +115,11 @@ class DumpConfig:
       ``frame_stride`` S (0 = every frame).
     frame_stride: spacing S of the ``frames`` subset.
     image_wh: network input (W, H); for ``avn`` the model's.
-    batch_size: frames per detector call (results do not depend on it).
+    batch_size: frames per jitted call (gt / random results do not depend on it; avn
+      results only through float rounding of the batched network, see :func:`avn_detect`).
     detector: decoding, FAS and NMS settings.
     labels: the ground-truth AVH's settings (``gt`` only).
+    frame: how frames reach the network and FAS (:class:`FrameConfig`).
     predictor_set: ``KEY=VALUE`` overrides of a comparator's config (its decoding).
   """
 
@@ -85,6 +132,7 @@ class DumpConfig:
   batch_size: int = 4
   detector: detector.DetectorConfig = detector.DetectorConfig()
   labels: labels_lib.LabelConfig = labels_lib.LabelConfig()
+  frame: FrameConfig = FrameConfig()
   predictor_set: tuple[str, ...] = ()
 
   def __post_init__(self):
@@ -119,7 +167,8 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
     image_wh: network size of gt / random candidates (ignored with ``model_config``).
     overrides: ``KEY=VALUE`` of :class:`graspjax.detector.DetectorConfig` fields;
       ``labels.KEY=VALUE`` of the ground-truth AVH's :class:`graspjax.labels.LabelConfig`
-      (``gt`` only).
+      (``gt`` only); ``frame.KEY=VALUE`` of :class:`FrameConfig` (for ``avn``,
+      ``frame.mode`` must be the model's).
 
   For a comparator source, ``overrides`` go to its own config (``predictor_set``).
 
@@ -145,8 +194,16 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
   label_sets = [o[len("labels."):] for o in overrides if o.startswith("labels.")]
   if label_sets and source != "gt":
     raise config_lib.ConfigError(f"--set labels.*: ground-truth AVH settings need --source gt, got {source}")
+  frame_sets = [o[len("frame."):] for o in overrides if o.startswith("frame.")]
+  frame = FrameConfig() if model_config is None else FrameConfig(mode=model_config.data.frame)
+  frame = config_lib.apply_overrides(frame, frame_sets)
+  if model_config is not None and frame.mode != model_config.data.frame:
+    raise config_lib.ConfigError(f"--set frame.mode={frame.mode}: the model was trained on "
+                                 f"'{model_config.data.frame}' frames (PipelineConfig.frame); "
+                                 f"the network must see frames as in training")
   try:
-    det = config_lib.apply_overrides(base, [o for o in overrides if not o.startswith("labels.")])
+    det = config_lib.apply_overrides(base, [o for o in overrides
+                                            if not o.startswith(("labels.", "frame."))])
   except ValueError as e:  # DetectorConfig.__post_init__
     raise config_lib.ConfigError(str(e)) from e
   w, h = (int(x) for x in image_wh)
@@ -154,7 +211,8 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
                                         grid=(h // 4, w // 4))
   label_config = config_lib.apply_overrides(label_config, label_sets)
   return DumpConfig(source=source, camera=camera, seed=seed, frames=frames, frame_stride=frame_stride,
-                    image_wh=(w, h), batch_size=batch_size, detector=det, labels=label_config)
+                    image_wh=(w, h), batch_size=batch_size, detector=det, labels=label_config,
+                    frame=frame)
 
 
 def load_model(checkpoint: str | Path):
@@ -201,15 +259,74 @@ def predict_frame(rgb, depth, K, config: DumpConfig, model=None, checkpoint=None
     return np.asarray(predict(rgb, depth, np.asarray(K, np.float64)), np.float32).reshape(-1, 17)
 
   image_wh = tuple(model.config.data.image_wh) if model is not None else config.image_wh
-  rgb_n, depth_n, K_n = frames_lib.network_frame(rgb, depth, K, image_wh)
+  rgb_n, depth_n, K_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)
+  depth_s, K_s = search_view(config, depth, K, depth_n, K_n, image_wh)
+  det = search_config(config, K_s, depth_s.shape)
+  key = jax.random.key(config.seed)
+  if config.source == "avn" and hasattr(model, "variables"):
+    keys = jax.random.split(key, 1)  # what detect() does with one key for a batch of 1
+    g = avn_detect(model, jnp.asarray(rgb_n)[None], jnp.asarray(depth_n)[None], jnp.asarray(K_n)[None],
+                   jnp.asarray(depth_s)[None], jnp.asarray(K_s)[None], keys, det)
+    return detector.to_arrays(g)[0]
   if config.source == "random" or model is None:
     avh = random_avh(dataclasses.replace(config, image_wh=tuple(image_wh)))
   else:
     avh = model.predict_avh(rgb_n, depth_n, K_n)
-  det = detector.prepare_config(config.detector, K_n, depth_n.shape)
-  g = detector.detect(jnp.asarray(depth_n)[None], jnp.asarray(K_n)[None], avh[None], det,
-                      jax.random.key(config.seed))
+  g = detector.detect(jnp.asarray(depth_s)[None], jnp.asarray(K_s)[None], avh[None], det, key)
   return detector.to_arrays(g)[0]
+
+
+def search_view(config: DumpConfig, depth, K, depth_n, K_n, image_wh=None):
+  """The depth and K FAS searches (:class:`FrameConfig`): the frame's own pixels over the
+  network's region (``fas_input=frame``), or the network image's (``network``)."""
+  if config.frame.fas_input == "network":
+    return depth_n, K_n
+  image_wh = tuple(config.image_wh if image_wh is None else image_wh)
+  return frames_lib.search_frame(depth, K, image_wh, config.frame.mode, config.frame.fas_stride)
+
+
+def search_config(config: DumpConfig, K_s, image_hw) -> detector.DetectorConfig:
+  """Host side: the detector settings for a searched image of intrinsics ``K_s``: the
+  window and buffer scaled to its focal length (``frame.fas_window=focal``), then
+  :func:`graspjax.detector.prepare_config`."""
+  from graspjax import fas  # noqa: PLC0415
+
+  det = config.detector
+  if config.frame.fas_window == "focal":
+    det = dataclasses.replace(det, fas=fas.scale_to_focal(det.fas, K_s))
+  return detector.prepare_config(det, K_s, image_hw)
+
+
+def _avn_detect_impl(variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, model_config, loss_config,
+                     det):
+  from graspjax import avn, losses  # noqa: PLC0415
+
+  logits = avn.apply(variables, {"rgb": rgb_n, "depth": depth_n, "K": K_n}, model_config, train=False)[0]
+  return detector.detect(depth_s, K_s, losses.avh_scores(logits, loss_config), det, keys)
+
+
+_AVN_DETECT = None
+
+
+def avn_detect(model, rgb_n, depth_n, K_n, depth_s, K_s, keys, det: detector.DetectorConfig):
+  """AVN + detector of a batch in ONE jitted call (``graspjax dump`` and ``predict``).
+
+  Args:
+    model: :class:`graspjax.train.InferenceModel`; rgb_n uint8 ``(B, h, w, 3)``, depth_n
+      ``(B, h, w)`` and K_n ``(B, 3, 3)``: the network's view; depth_s ``(B, H, W)`` and
+      K_s ``(B, 3, 3)``: the searched one; keys ``(B,)`` per-frame PRNG keys.
+
+  The AVH of a frame batched with others can differ from its AVH alone by float rounding
+  of the batched convolutions (~2e-7, experiments/avn_batch_agreement.py), which can
+  reorder near-tied candidates; everything after the AVN is per image.
+  """
+  global _AVN_DETECT
+  import jax  # noqa: PLC0415
+
+  if _AVN_DETECT is None:
+    _AVN_DETECT = jax.jit(_avn_detect_impl, static_argnames=("model_config", "loss_config", "det"))
+  return _AVN_DETECT(model.variables, rgb_n, depth_n, K_n, depth_s, K_s, keys,
+                     model_config=model.config.model, loss_config=model.config.loss, det=det)
 
 
 # ----------------------------------------------------------------------------- dumps
@@ -224,7 +341,7 @@ def dump_record(config: DumpConfig, checkpoint: str | Path | None, dataset_root:
 
   record = {"source": config.source, "camera": config.camera, "seed": config.seed,
             "image_wh": list(config.image_wh), "checkpoint": str(checkpoint or ""),
-            "detector": config_lib.to_dict(config.detector)}
+            "detector": config_lib.to_dict(config.detector), "frame": config_lib.to_dict(config.frame)}
   if config.predictor_set:
     record["predictor_set"] = list(config.predictor_set)
   if config.source == "gt":
@@ -283,9 +400,23 @@ class _GroundTruth:
                                     jnp.asarray(depth_n) if lc.visibility else None)
 
 
-def _load_network_frame(ds, scene: int, frame: int, image_wh):
-  """Read, check and prepare one dataset frame: ``(rgb_n, depth_n, K_n)``."""
-  return frames_lib.network_frame(*_load_frame(ds, scene, frame), image_wh)
+def _load_views(ds, scene: int, frame: int, config: DumpConfig, search_ds=None):
+  """Read, check and prepare one dataset frame: ``(rgb_n, depth_n, K_n, depth_s, K_s)``,
+  the network's view and the searched one (its depth from ``search_ds`` when given)."""
+  rgb, depth, K = _load_frame(ds, scene, frame)
+  image_wh = tuple(config.image_wh)
+  rgb_n, depth_n, K_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)
+  depth_for_search_n = depth_n
+  if search_ds is not None:
+    _, depth, K_other = _load_frame(search_ds, scene, frame)
+    if depth.shape != rgb.shape[:2] or not np.allclose(K_other, K):
+      raise InputError(f"{search_ds.frame_path(scene, 'depth', frame)}: the search dataset's frame "
+                       f"(shape {depth.shape}, K {np.asarray(K_other).tolist()}) does not match "
+                       f"{ds.frame_path(scene, 'depth', frame)} (shape {rgb.shape[:2]}, K "
+                       f"{np.asarray(K).tolist()})")
+    depth_for_search_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)[1]
+  depth_s, K_s = search_view(config, depth, K, depth_for_search_n, K_n, image_wh)
+  return rgb_n, depth_n, K_n, depth_s, K_s
 
 
 def dump_todo(ds, scenes: Sequence[int], out: Path, config: DumpConfig,
@@ -307,7 +438,7 @@ def dump_todo(ds, scenes: Sequence[int], out: Path, config: DumpConfig,
 def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
          checkpoint: str | Path | None = None, model=None, tables: str | Path | None = None,
          overwrite: bool = False, progress: bool = True,
-         log: Callable[[str], None] | None = print) -> dict:
+         log: Callable[[str], None] | None = print, search_dataset: str | Path | None = None) -> dict:
   """Write the official dump of every selected frame: ``OUT/scene_XXXX/<camera>/NNNN.npy``.
 
   GraspNet ``(N, 17)`` float32 files, written atomically; an image without grasps gets
@@ -323,6 +454,10 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
     checkpoint: training workdir of the AVN (``avn``; or pass ``model``).
     tables: grasp-table folder of the ``gt`` source (default ``DATASET/grasp_tables``).
     log: where the one-line progress notes go (None: nowhere).
+    search_dataset: another dataset root (same scenes, frames, sizes and K) whose depth
+      FAS and the cell depths read, while the network sees ``dataset``'s frames (the noise
+      decomposition: noise on the network input only, or on the search only). Its
+      ``dataset.json`` digest is recorded in ``dump_config.json``. Detector sources only.
 
   Returns: ``{"dump": out, "frames": written, "total": selected}``.
 
@@ -337,6 +472,13 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
   from graspjax.data.graspnet import GraspNetDataset  # noqa: PLC0415
 
   ds = dataset if isinstance(dataset, GraspNetDataset) else GraspNetDataset(dataset, config.camera)
+  search_ds = None
+  if search_dataset is not None:
+    if config.source not in DETECTOR_SOURCES:
+      raise InputError(f"search_dataset: only the detector sources {DETECTOR_SOURCES} search a "
+                       f"depth image, not {config.source}")
+    search_ds = (search_dataset if isinstance(search_dataset, GraspNetDataset)
+                 else GraspNetDataset(search_dataset, config.camera))
   log = log or (lambda _msg: None)
   if trained(config.source) and not checkpoint and model is None:
     raise InputError(f"source {config.source} needs a checkpoint (--checkpoint RUN)")
@@ -356,6 +498,8 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
                             f"{len(table_files)} missing): run `graspjax labels build --dataset "
                             f"{ds.root} --camera {config.camera}` or pass --tables")
   record = dump_record(config, checkpoint, ds.root, table_files)
+  if search_ds is not None:
+    record["inputs"]["search_dataset"] = outputs.dataset_digest(search_ds.root)
   record_path = out / "dump_config.json"
   if record_path.is_file() and not overwrite:
     _check_resume(record_path, record)
@@ -368,7 +512,6 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
   log(f"{len(todo)} of {total} frames to dump ({total - len(todo)} already written) -> {out}")
   if config.source not in DETECTOR_SOURCES:
     return _dump_comparator(ds, todo, total, out, config, checkpoint, write_record, progress, log)
-  image_wh = tuple(config.image_wh)
   gt = _GroundTruth(ds, tables_root, config) if config.source == "gt" else None
   base_key = jax.random.key(config.seed)
   prepared: dict[tuple, detector.DetectorConfig] = {}
@@ -376,7 +519,7 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
   chunks = [todo[i:i + bs] for i in range(0, len(todo), bs)]
 
   def load(chunk):
-    return [_load_network_frame(ds, scene, frame, image_wh) for scene, frame, _ in chunk]
+    return [_load_views(ds, scene, frame, config, search_ds) for scene, frame, _ in chunk]
 
   bar = tqdm(total=len(todo), disable=not progress, desc=f"dump {config.source}", unit="frame")
   with cf.ThreadPoolExecutor(max_workers=1) as reader:
@@ -385,24 +528,25 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
       for i, chunk in enumerate(chunks):
         loaded = ahead.result()
         ahead = reader.submit(load, chunks[i + 1]) if i + 1 < len(chunks) else None
-        depths, Ks, avhs, keys = [], [], [], []
-        for (scene, frame, _), (rgb_n, depth_n, K_n) in zip(chunk, loaded):
-          if config.source == "avn":
-            avh = model.predict_avh(rgb_n, depth_n, K_n)
-          elif config.source == "gt":
-            avh = gt(scene, frame, depth_n, K_n)
-          else:
-            avh = random_avh(config)
-          depths.append(depth_n), Ks.append(K_n), avhs.append(avh)
-          keys.append(jax.random.fold_in(jax.random.fold_in(base_key, scene), frame))
         n = len(chunk)
-        while len(depths) < bs:  # pad the last call to the static batch size
-          depths.append(depths[-1]), Ks.append(Ks[-1]), avhs.append(avhs[-1]), keys.append(keys[-1])
-        k_key = tuple(np.round(Ks[0], 3).ravel())
+        loaded = loaded + [loaded[-1]] * (bs - n)  # pad the last call to the static batch size
+        frame_ids = [(scene, frame) for scene, frame, _ in chunk]
+        frame_ids += [frame_ids[-1]] * (bs - n)
+        rgb_n, depth_n, K_n, depth_s, K_s = (np.stack(x) for x in zip(*loaded))
+        keys = jnp.stack([jax.random.fold_in(jax.random.fold_in(base_key, scene), frame)
+                          for scene, frame in frame_ids])
+        k_key = tuple(np.round(K_s[0], 3).ravel())
         if k_key not in prepared:
-          prepared[k_key] = detector.prepare_config(config.detector, Ks[0], depths[0].shape)
-        g = detector.detect(jnp.asarray(np.stack(depths)), jnp.asarray(np.stack(Ks)), jnp.stack(avhs),
-                            prepared[k_key], jnp.stack(keys))
+          prepared[k_key] = search_config(config, K_s[0], depth_s[0].shape)
+        if config.source == "avn":  # network and detector in one jitted call
+          g = avn_detect(model, jnp.asarray(rgb_n), jnp.asarray(depth_n), jnp.asarray(K_n),
+                         jnp.asarray(depth_s), jnp.asarray(K_s), keys, prepared[k_key])
+        else:
+          if config.source == "gt":
+            avhs = jnp.stack([gt(scene, frame, d, k) for (scene, frame), d, k in zip(frame_ids, depth_n, K_n)])
+          else:
+            avhs = jnp.stack([random_avh(config)] * bs)
+          g = detector.detect(jnp.asarray(depth_s), jnp.asarray(K_s), avhs, prepared[k_key], keys)
         if i == 0:
           write_record()
         for (_, _, path), arr in zip(chunk, detector.to_arrays(g)[:n]):

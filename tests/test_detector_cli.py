@@ -166,7 +166,29 @@ def test_predict_and_dump_with_a_trained_avn(tmp_path):
   assert cli.main(["dump", "--dataset", str(root), "--camera", "realsense", "--split", "test_seen", "--allow-partial-split",
                    "--out", str(dump), "--source", "avn", "--checkpoint", str(workdir), "--quiet",
                    *small]) == 0
-  assert len(list((dump / "scene_0100" / "realsense").glob("*.npy"))) == 2
+  files = sorted((dump / "scene_0100" / "realsense").glob("*.npy"))
+  assert len(files) == 2
+  # the fused AVN + detector call of the dump equals the AVN alone, then the detector
+  import jax  # noqa: PLC0415
+  import jax.numpy as jnp  # noqa: PLC0415
+
+  from graspjax import detector, inference  # noqa: PLC0415
+  from graspjax.data.graspnet import GraspNetDataset  # noqa: PLC0415
+
+  model = inference.load_model(workdir)
+  config = inference.resolve_dump_config("avn", "realsense", small[1::2], model_config=model.config)
+  ds = GraspNetDataset(root, "realsense")
+  for path in files:
+    frame = int(path.stem)
+    rgb_n, depth_n, K_n, depth_s, K_s = inference._load_views(ds, 100, frame, config)
+    det = inference.search_config(config, K_s, depth_s.shape)
+    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(0), 100), frame)
+    g = detector.detect(jnp.asarray(depth_s)[None], jnp.asarray(K_s)[None],
+                        model.predict_avh(rgb_n, depth_n, K_n)[None], det, key[None])
+    ref = detector.to_arrays(g)[0]
+    got = grasps.read_dump(path)
+    assert got.shape == ref.shape and len(ref) > 0
+    np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5)
 
 
 def test_dump_gt_labels_overrides_rank_candidates_by_friction(tiny_dataset, tmp_path, capsys):

@@ -132,20 +132,13 @@ def kinect_K(hw):
 
 
 def scaled_fas_config(K):
-  """The default FASConfig with the window and buffer scaled to K's pixel density: the
-  default (112 px, 3072 points) is sized for fx = 252 px; a window scales with fx and the
-  points in the search volume with fx^2 (rounded up to 16 px and 1024 rows)."""
-  import dataclasses
-
+  """The default FASConfig with the window and buffer scaled to K's focal length, as
+  ``graspjax dump`` sizes them for full-resolution frames (:func:`graspjax.fas.scale_to_focal`:
+  the default 112 px / 3,072 points are sizes at 252 px; a window grows with f and the
+  points of the search volume with f^2, rounded up to 16 px and 1,024 rows)."""
   from graspjax import fas
 
-  base = fas.FASConfig()
-  s = float(K[0, 0]) / 252.0
-  if s <= 1:
-    return base
-  window = int(-(-base.window * s // 16) * 16)
-  max_points = int(-(-base.max_points * s * s // 1024) * 1024)
-  return dataclasses.replace(base, window=window, max_points=max_points)
+  return fas.scale_to_focal(fas.FASConfig(), K)
 
 
 def compare(sizes, n_candidates, reps, seed, skip_paper_grid=False):

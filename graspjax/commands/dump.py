@@ -32,7 +32,9 @@ def register(sub) -> None:
   p.add_argument("--quiet", action="store_true", help="no progress bar")
   _common.add_set_arg(p, "override a DetectorConfig field, e.g. --set top_n=500 --set fas.widths=[0.1]; "
                       "with --source gt, labels.K=V sets a LabelConfig field of the ground-truth AVH, "
-                      "e.g. --set labels.value=friction (candidates ranked by their best mu); for a "
+                      "e.g. --set labels.value=friction (candidates ranked by their best mu); "
+                      "frame.K=V sets how frames reach the network and FAS (FrameConfig: frame.mode=resize|crop, "
+                      "frame.fas_input=frame|network, frame.fas_stride=N, frame.fas_window=focal|fixed); for a "
                       "comparator, a field of its own config (its decoding)")
   p.set_defaults(func=run)
 

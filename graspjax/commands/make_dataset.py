@@ -14,7 +14,7 @@ def register(sub) -> None:
     ),
   )
   p.add_argument("--out", required=True, help="dataset root folder")
-  p.add_argument("--preset", default="tiny", help="test | tiny | small | standard (default tiny)")
+  p.add_argument("--preset", default="tiny", help="test | tiny | small | small_v1 | standard (default tiny)")
   p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
   p.add_argument("--cameras", default=None,
                  help="comma-separated sensors to render (default: the preset's, kinect,realsense)")

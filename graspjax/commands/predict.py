@@ -38,7 +38,8 @@ def register(sub) -> None:
   p.add_argument("--max-drawn", type=int, default=50, help="grasps drawn by --viz/--glb")
   p.add_argument("--overwrite", action="store_true",
                  help="replace existing --out/--viz/--glb files (never the inputs)")
-  _common.add_set_arg(p, "override a DetectorConfig field, e.g. --set top_n=500 --set fas.n_min=5")
+  _common.add_set_arg(p, "override a DetectorConfig field, e.g. --set top_n=500 --set fas.n_min=5; frame.K=V a "
+                      "FrameConfig field (frame.fas_stride=2: FAS on every 2nd pixel of the frame)")
   p.set_defaults(func=run)
 
 

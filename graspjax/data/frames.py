@@ -4,8 +4,14 @@
   user's own camera (``graspjax predict``), with errors that name the file and the field;
 * :func:`check_frame`: refuses inconsistent input (sizes, NaN, depth in the wrong unit,
   intrinsics of another resolution) and returns the depth with invalid pixels as 0;
-* :func:`network_frame`: the image the network sees (centred crop of its aspect ratio,
-  resized; the crop is a change of K), as the evaluation pipeline prepares frames.
+* :func:`network_frame`: the image the network sees: by default the whole frame resized
+  to the network size, aspect not kept (the paper's and the release's choice, 1280x720 ->
+  384x288); ``mode='crop'`` takes the centred crop of the network's aspect ratio first
+  (sessions 1-4's default, which loses the sides of a 16:9 frame). Either is a change of
+  K, and the training pipeline prepares frames the same way;
+* :func:`search_frame`: the depth FAS searches: the same region of the frame at the
+  frame's own resolution, optionally decimated (every ``stride``-th pixel), with its K.
+  AVH cells cover equal fractions of that region, so they map to full-resolution pixels.
 
 Used by :mod:`graspjax.inference` (dumps, predict, the demo).
 """
@@ -175,29 +181,74 @@ def check_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, names=("--rgb
   return np.where(valid, depth, 0).astype(np.float32)
 
 
-def network_crop(image_hw, image_wh) -> tuple[int, int, int, int]:
-  """The crop ``(x0, y0, w, h)`` of a full ``(H, W)`` frame that :func:`network_frame` resizes
-  to ``image_wh``: the centred crop of the network's aspect ratio."""
+FRAME_MODES = ("resize", "crop")
+"""How a frame becomes the network image: ``resize`` (the whole frame, aspect not kept) or
+``crop`` (the centred crop of the network's aspect ratio, then resized)."""
+
+
+def check_mode(mode: str, where: str = "frame") -> str:
+  if mode not in FRAME_MODES:
+    raise InputError(f"{where}: expected one of {FRAME_MODES}, got {mode!r}")
+  return mode
+
+
+def network_crop(image_hw, image_wh, mode: str = "resize") -> tuple[int, int, int, int]:
+  """The region ``(x0, y0, w, h)`` of a full ``(H, W)`` frame that :func:`network_frame`
+  resizes to ``image_wh``: the whole frame (``resize``) or the centred crop of the
+  network's aspect ratio (``crop``)."""
   from graspjax.data.pipeline import crop_box
 
   h, w = image_hw
+  if check_mode(mode) == "resize":
+    return 0, 0, int(w), int(h)
   return crop_box(None, (w, h), tuple(image_wh), (1.0, 1.0))
 
 
-def network_frame(rgb, depth, K, image_wh):
-  """Centred crop of the network's aspect ratio (:func:`network_crop`), resized to
-  ``image_wh`` (as the evaluation pipeline does): ``(rgb uint8, depth float32 (nearest),
-  K float32)``."""
+def network_frame(rgb, depth, K, image_wh, mode: str = "resize"):
+  """The network's view of a frame: the region :func:`network_crop` gives, resized to
+  ``image_wh`` (as the training pipeline does): ``(rgb uint8 (linear), depth float32
+  (nearest), K float32)``."""
   import cv2
 
   from graspjax import geometry
 
   out_w, out_h = image_wh
-  x0, y0, cw, ch = network_crop(depth.shape, image_wh)
+  x0, y0, cw, ch = network_crop(depth.shape, image_wh, mode)
   rgb_n = cv2.resize(rgb[y0:y0 + ch, x0:x0 + cw], (out_w, out_h), interpolation=cv2.INTER_LINEAR)
   depth_n = cv2.resize(depth[y0:y0 + ch, x0:x0 + cw], (out_w, out_h), interpolation=cv2.INTER_NEAREST)
   K_n = np.asarray(geometry.crop_resize_intrinsics(K, (x0, y0, cw, ch), (out_w, out_h)), np.float32)
   return np.ascontiguousarray(rgb_n, np.uint8), depth_n.astype(np.float32), K_n
+
+
+def decimate_intrinsics(K, box, stride: int) -> np.ndarray:
+  """K of :func:`search_frame`'s image: pixel ``(i, j)`` of it is the frame's pixel
+  ``(x0 + s i + o, y0 + s j + o)`` with ``o = (s - 1) // 2`` (the middle of each
+  ``s x s`` block), so ``f' = f / s`` and ``c' = (c - x0 - o) / s``."""
+  x0, y0 = box[0], box[1]
+  off = (stride - 1) // 2
+  K = np.asarray(K, np.float64)
+  out = np.array([[K[0, 0] / stride, 0.0, (K[0, 2] - x0 - off) / stride],
+                  [0.0, K[1, 1] / stride, (K[1, 2] - y0 - off) / stride],
+                  [0.0, 0.0, 1.0]])
+  return out.astype(np.float32)
+
+
+def search_frame(depth, K, image_wh, mode: str = "resize", stride: int = 1):
+  """The depth image FAS searches and its K: the frame's own pixels over the region the
+  network sees (:func:`network_crop`), every ``stride``-th pixel in each direction (the
+  middle pixel of each block; no blending, so no depth appears that the camera did not
+  measure). Point spacing on a surface at depth ``z`` is ``z * stride / f`` (``f`` the
+  frame's focal length in pixels): at 0.45 m, 1.9 mm on ``small``'s 320x180 RealSense
+  frames (f = 232 px) and 0.5 mm on GraspNet's 1280x720 ones (f = 927 px) with stride 1. Returns ``(depth float32 (H', W'), K float32)``."""
+  if int(stride) != stride or stride < 1:
+    raise InputError(f"search stride: expected an integer >= 1, got {stride!r}")
+  stride = int(stride)
+  box = network_crop(depth.shape, image_wh, mode)
+  x0, y0, cw, ch = box
+  off = (stride - 1) // 2
+  region = np.asarray(depth, np.float32)[y0:y0 + ch, x0:x0 + cw]
+  out = region[off::stride, off::stride][: ch // stride, : cw // stride]
+  return np.ascontiguousarray(out), decimate_intrinsics(K, box, stride)
 
 
 def parse_wh(text: str) -> tuple[int, int]:

@@ -7,7 +7,9 @@ Stages (``grain.MapDataset``):
 2. per-process sharding (``ds[process_index::process_count]``), then for training a
    seeded shuffle (re-shuffled every epoch) and infinite repeat;
 3. :class:`LoadFrame`, a ``grain.RandomMapTransform``: decodes RGB + depth, picks a random
-   crop of the network's aspect ratio, resizes it to ``PipelineConfig.image_wh`` and
+   crop (``PipelineConfig.frame``: of the frame's own aspect ratio by default, so that at
+   scale 1 the network sees the whole frame as at inference; of the network's aspect ratio
+   with ``frame='crop'``), resizes it to ``PipelineConfig.image_wh`` and
    expresses that as a change of K (``geometry.crop_resize_intrinsics``), so the labels
    are rasterised exactly for the augmented image; colour jitter; attaches the scene's
    grasp table (padded to ``max_grasps``) or, with ``labels='host'``, the rasterised AVH.
@@ -65,8 +67,14 @@ class PipelineConfig:
     frames: frame ids per scene (empty: every frame on disk).
     batch_size: global batch size (split evenly over JAX processes).
     image_wh: ``(W, H)`` of the network image (paper 384 x 288).
+    frame: how frames become network images, as at inference
+      (:func:`graspjax.data.frames.network_frame`): ``'resize'`` (default; the paper's
+      choice) resizes the whole frame to ``image_wh``, aspect not kept, and training crops
+      keep the frame's aspect ratio; ``'crop'`` (sessions 1-4) takes crops of the network's
+      aspect ratio, so the sides of a 16:9 frame are never seen at inference. A saved
+      config without this field predates it and loads as ``'crop'``.
     crop_scale: ``(min, max)`` of the crop's height as a fraction of the largest crop of
-      the network aspect ratio that fits the source image (training; eval uses 1).
+      that aspect ratio that fits the source image (training; eval uses 1).
     colour_jitter: brightness / contrast / saturation factors drawn from
       ``[1 - j, 1 + j]`` (0 disables).
     labels: ``'device'`` (ship the padded tables with every record; the train step
@@ -94,6 +102,7 @@ class PipelineConfig:
   frames: tuple[int, ...] = ()
   batch_size: int = 16
   image_wh: tuple[int, int] = (384, 288)
+  frame: Literal["resize", "crop"] = "resize"
   crop_scale: tuple[float, float] = (0.8, 1.0)
   colour_jitter: float = 0.2
   labels: Literal["device", "host", "store"] = "device"
@@ -102,6 +111,12 @@ class PipelineConfig:
   seed: int = 0
   num_workers: int = 0
   read_threads: int = 2
+
+  __legacy_defaults__ = {"frame": "crop"}  # saved before the field existed: centre crops
+
+  def __post_init__(self):
+    if self.frame not in ("resize", "crop"):
+      raise ValueError(f"PipelineConfig.frame: expected 'resize' or 'crop', got {self.frame!r}")
 
 
 # --------------------------------------------------------------------------- source
@@ -236,7 +251,8 @@ class LoadFrame(grain.transforms.RandomMap):
       raise IndexError(f"{self.dataset.camera_dir(scene) / 'camera_poses.npy'}: no pose for frame {frame}")
     out_w, out_h = self.config.image_wh
     src_h, src_w = rgb.shape[:2]
-    box = crop_box(rng if self.train else None, (src_w, src_h), (out_w, out_h),
+    aspect_wh = (src_w, src_h) if self.config.frame == "resize" else (out_w, out_h)
+    box = crop_box(rng if self.train else None, (src_w, src_h), aspect_wh,
                    self.config.crop_scale if self.train else (1.0, 1.0))
     x0, y0, w, h = box
     rgb = cv2.resize(rgb[y0:y0 + h, x0:x0 + w], (out_w, out_h), interpolation=cv2.INTER_LINEAR)

@@ -372,20 +372,22 @@ def network_rects(variables: dict, rgb: jax.Array, depth: jax.Array, config: Pla
   return chu.detect(logits[0], deltas[0], anchors, config.model)
 
 
-def network_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, image_wh):
-  """:func:`graspjax.data.frames.network_frame` plus its crop: ``(rgb, depth (nearest), K,
-  crop (x0, y0, w, h))``."""
+def network_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, image_wh, mode: str = "resize"):
+  """:func:`graspjax.data.frames.network_frame` plus its region: ``(rgb, depth (nearest), K,
+  crop (x0, y0, w, h))`` (``mode``: the model's ``PipelineConfig.frame``; the planar configs'
+  16:9 network sizes make ``resize`` and ``crop`` the same whole-frame region on 16:9 frames)."""
   from graspjax.data import frames
 
-  return (*frames.network_frame(rgb, depth, K, image_wh), frames.network_crop(depth.shape, image_wh))
+  return (*frames.network_frame(rgb, depth, K, image_wh, mode),
+          frames.network_crop(depth.shape, image_wh, mode))
 
 
 def rects_to_full_frame(rects: Rects, crop, image_wh) -> Rects:
   """Rectangles in network pixels -> pixels of the full frame (inverse of crop + resize).
 
   ``u = (u' + 0.5) w / W' - 0.5 + x0`` (cv2.resize's pixel-centre mapping) for centre and
-  open point; the height scales by ``sqrt(sx sy)`` (the crop keeps the aspect ratio, so
-  ``sx ~ sy``).
+  open point (exact for any scale); the height scales by ``sqrt(sx sy)`` (exact when the
+  network keeps the frame's aspect ratio, ``sx = sy``, as the planar configs do).
   """
   x0, y0, cw, ch = crop
   sx, sy = cw / image_wh[0], ch / image_wh[1]
@@ -425,7 +427,7 @@ def make_predictor(workdir: str, overrides: Sequence[str] = ()) -> Callable[[np.
     K = np.asarray(K, np.float64)
     if rgb.shape[:2] != depth.shape or rgb.ndim != 3:
       raise ValueError(f"make_predictor: rgb {rgb.shape} and depth {depth.shape} must be (H, W, 3) and (H, W)")
-    rgb_n, depth_n, _, crop = network_frame(rgb, depth, K, wh)
+    rgb_n, depth_n, _, crop = network_frame(rgb, depth, K, wh, config.data.frame)
     rects = rects_to_full_frame(net(variables, jnp.asarray(rgb_n), jnp.asarray(depth_n)), crop, wh)
     out, valid = jax.device_get(to_grasps(rects, jnp.asarray(depth), jnp.asarray(K, jnp.float32)))
     out = np.asarray(out)[np.asarray(valid)]
