@@ -90,9 +90,10 @@ class ReleasedConfig:
     empty_thresh: empty when points / volume (in voxels) of the grasp space is below it
       (0.01).
     voxel: voxel side of the down-sampling and of the volumes (0.005).
-    max_voxels: static size of the voxel buffer (0 = one slot per pixel, always
-      enough). An image with more occupied voxels marks all its candidates
-      ``covered=False``.
+    max_voxels: static size of the voxel buffer (0, the default: one slot per pixel,
+      always enough; its size costs only the per-image voxelisation, not the
+      per-candidate search). An image with more occupied voxels marks all its
+      candidates ``covered=False``.
     max_slab: per candidate, the voxels whose x key lies within the candidate's reach
       along the camera x axis (a contiguous run of the key-sorted buffer) are read into
       a buffer of this many rows (0 = the whole voxel buffer). A candidate with a longer
@@ -118,7 +119,7 @@ class ReleasedConfig:
   collision_thresh: float = 0.001
   empty_thresh: float = 0.01
   voxel: float = 0.005
-  max_voxels: int = 65536
+  max_voxels: int = 0
   max_slab: int = 16384
   max_points: int = 4096
   select: Literal["released", "paper"] = "released"
@@ -250,6 +251,12 @@ def voxel_down_sample(points, valid, voxel: float, max_voxels: int):
   every occupied voxel of side ``voxel``, on the grid anchored at the valid points'
   minimum minus ``voxel / 2``.
 
+  Each point's integer voxel coordinates ``(kx, ky, kz)`` are packed into one uint32
+  ``(kx * n_y + ky) * n_z + kz`` (``n``: the cloud's extent in voxels per axis), which
+  orders voxels lexicographically; the keys alone are sorted (a one-operand sort, several
+  times cheaper than sorting the points along), every point finds its voxel's rank by
+  binary search in the sorted keys, and the points are summed per rank.
+
   Args:
     points: ``(P, 3)`` metres (float32); valid ``(P,)`` bool.
     voxel: static voxel side, m.
@@ -257,44 +264,58 @@ def voxel_down_sample(points, valid, voxel: float, max_voxels: int):
 
   Returns: :class:`VoxelCloud` (``M = max_voxels`` rows): the voxel means in
   lexicographic order of their integer ``(x, y, z)`` keys (valid rows first, zeros
-  after), which rows hold a voxel, False when more than ``max_voxels`` voxels are
-  occupied (the extra ones are dropped), each row's x key and the grid's x origin. Key
-  coordinates are int32 (a cloud up to ``2^31`` voxels wide per axis).
+  after), which rows hold a voxel, ``fits`` (False when more than ``max_voxels`` voxels
+  are occupied, the extra ones dropped, or when the cloud's bounding box spans ``2^32``
+  voxels or more, e.g. an 8 m cube at 5 mm: the packed key would overflow, and the
+  cloud is then unusable), each row's x key and the grid's x origin.
   """
   points = jnp.asarray(points, jnp.float32)
-  n = points.shape[0]
   big = jnp.float32(np.finfo(np.float32).max)
   lo = jnp.min(jnp.where(valid[:, None], points, big), axis=0) - jnp.float32(voxel * 0.5)
-  key = jnp.floor((points - lo) / jnp.float32(voxel)).astype(jnp.int32)
-  key = jnp.where(valid[:, None], key, _BIG_KEY)  # invalid points sort last
-  kx, ky, kz, x, y, z = jax.lax.sort((key[:, 0], key[:, 1], key[:, 2],
-                                      points[:, 0], points[:, 1], points[:, 2]), num_keys=3)
-  ok = kx != _BIG_KEY
-  changed = jnp.concatenate([jnp.ones((1,), bool),
-                             (kx[1:] != kx[:-1]) | (ky[1:] != ky[:-1]) | (kz[1:] != kz[:-1])])
-  start = ok & changed
-  seg = jnp.cumsum(start.astype(jnp.int32)) - 1
-  seg = jnp.where(ok, seg, max_voxels)  # out of range: dropped
-  count = jax.ops.segment_sum(ok.astype(jnp.float32), seg, num_segments=max_voxels)
-  sums = [jax.ops.segment_sum(jnp.where(ok, c, 0.0), seg, num_segments=max_voxels) for c in (x, y, z)]
+  k = jnp.floor((points - lo) / jnp.float32(voxel))
+  k = jnp.where(valid[:, None], k, 0.0)
+  extent = jnp.max(k, axis=0) + 1.0  # voxels per axis (float32: exact below 2^24)
+  packable = (jnp.prod(extent) < 4.0e9) & jnp.all(extent < 2.0 ** 24)
+  ku = k.astype(jnp.uint32)
+  ny, nz = extent[1].astype(jnp.uint32), extent[2].astype(jnp.uint32)
+  none = jnp.uint32(np.iinfo(np.uint32).max)  # above every packed key while packable
+  key = jnp.where(valid, (ku[:, 0] * ny + ku[:, 1]) * nz + ku[:, 2], none)
+  sk = jnp.sort(key)
+  ok = sk != none
+  start = ok & jnp.concatenate([jnp.ones((1,), bool), sk[1:] != sk[:-1]])
+  rank = jnp.cumsum(start.astype(jnp.int32)) - 1  # voxel index of each sorted key
+  first = jnp.searchsorted(sk, key, side="left")  # each point's key's first position
+  seg = jnp.where(valid, rank[first], max_voxels)  # out of range: dropped
+  count = jax.ops.segment_sum(valid.astype(jnp.float32), seg, num_segments=max_voxels)
+  sums = [jax.ops.segment_sum(jnp.where(valid, points[:, j], 0.0), seg, num_segments=max_voxels)
+          for j in range(3)]
   mask = count > 0
-  means = jnp.stack([jnp.where(mask, s / jnp.maximum(count, 1.0), 0.0) for s in sums], -1)
+  means = jnp.stack([jnp.where(mask, t / jnp.maximum(count, 1.0), 0.0) for t in sums], -1)
   n_voxels = jnp.sum(start.astype(jnp.int32))
   # each voxel's x key (sorted, non-decreasing; _BIG_KEY in empty rows)
-  voxel_kx = jnp.full((max_voxels,), _BIG_KEY, jnp.int32).at[seg].min(kx, mode="drop")
-  del n
-  return VoxelCloud(means, mask, n_voxels <= max_voxels, voxel_kx, lo[0])
+  kx = (sk // (ny * nz)).astype(jnp.int32)
+  voxel_kx = jnp.full((max_voxels,), _BIG_KEY, jnp.int32).at[jnp.where(start, rank, max_voxels)].set(
+    kx, mode="drop")
+  return VoxelCloud(means, mask, (n_voxels <= max_voxels) & packable, voxel_kx, lo[0])
 
 
 def search_cloud(depth, K, config: ReleasedConfig):
   """The voxel cloud of one depth image: :func:`voxel_down_sample` of its valid pixels'
   camera-frame points (``depth (H, W)`` m, 0 / non-finite invalid; ``K (3, 3)``).
-  Returns :class:`VoxelCloud` with ``M = max_voxels or H * W`` rows."""
+  Returns :class:`VoxelCloud` with ``M = max_voxels or H * W`` rows, plus
+  ``config.max_slab`` empty rows when ``0 < max_slab < M`` (the candidates' slab reads,
+  :func:`candidate_counts`, then never run past the end)."""
   depth = jnp.asarray(depth, jnp.float32)
   pts = geometry.depth_to_points(depth, jnp.asarray(K, jnp.float32)).reshape(-1, 3)
   valid = ((depth > 0) & jnp.isfinite(depth)).reshape(-1)
   m = config.max_voxels or depth.shape[0] * depth.shape[1]
-  return voxel_down_sample(pts, valid, config.voxel, m)
+  cloud = voxel_down_sample(pts, valid, config.voxel, m)
+  s = config.max_slab
+  if 0 < s < m:  # room for every candidate's slab read (done once here, not per candidate)
+    cloud = cloud._replace(means=jnp.concatenate([cloud.means, jnp.zeros((s, 3), jnp.float32)]),
+                           mask=jnp.concatenate([cloud.mask, jnp.zeros((s,), bool)]),
+                           kx=jnp.concatenate([cloud.kx, jnp.full((s,), _BIG_KEY, jnp.int32)]))
+  return cloud
 
 
 # ---------------------------------------------------------------------- the search
@@ -327,8 +348,10 @@ def _slab(cloud: VoxelCloud, point, rotation, config: ReleasedConfig):
   ``p_x + R[0] . c +- (sum_j |R[0, j]| e_j + max|delta| |axis_x|)`` (``c``, ``e``: the
   centre and half extent of :func:`search_box`); a voxel mean lies inside its voxel, so
   only keys ``floor((x - x0) / voxel)`` over that interval (grown by 0.1 mm) matter, and
-  they are contiguous in the sorted buffer. Returns ``(means (S, 3), mask (S,), fits)``
-  with ``S = config.max_slab`` (``fits`` False when the run is longer).
+  they are contiguous in the sorted buffer. ``cloud`` carries ``S`` empty rows at its
+  end (:func:`search_cloud`), so the read is not clamped (it would still be right). Returns ``(means (S, 3),
+  mask (S,), fits)`` with ``S = config.max_slab`` (``fits`` False when the run is
+  longer).
   """
   lo, hi = search_box(config)
   centre, half = (lo + hi) / 2, (hi - lo) / 2
@@ -343,11 +366,10 @@ def _slab(cloud: VoxelCloud, point, rotation, config: ReleasedConfig):
   start = jnp.searchsorted(cloud.kx, k_lo, side="left").astype(jnp.int32)
   end = jnp.searchsorted(cloud.kx, k_hi, side="right").astype(jnp.int32)
   s = config.max_slab
-  means = jnp.concatenate([cloud.means, jnp.zeros((s, 3), cloud.means.dtype)])
-  mask = jnp.concatenate([cloud.mask, jnp.zeros((s,), bool)])
-  rows = jnp.arange(s, dtype=jnp.int32)
-  mine = jax.lax.dynamic_slice(mask, (start,), (s,)) & (start + rows < end)
-  return jax.lax.dynamic_slice(means, (start, 0), (s, 3)), mine, end - start <= s
+  first = jnp.minimum(start, cloud.mask.shape[0] - s)  # what dynamic_slice reads (clamped)
+  rows = first + jnp.arange(s, dtype=jnp.int32)
+  mine = jax.lax.dynamic_slice(cloud.mask, (first,), (s,)) & (rows >= start) & (rows < end)
+  return jax.lax.dynamic_slice(cloud.means, (first, 0), (s, 3)), mine, end - start <= s
 
 
 def candidate_counts(cloud: VoxelCloud, point, rotation, config: ReleasedConfig):

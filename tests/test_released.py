@@ -212,6 +212,7 @@ def test_detector_switch_runs_the_released_search(frames):
   assert kept.mask.sum() == m.sum()
 
 
+@pytest.mark.slow
 def test_dump_with_the_released_search(dataset_root, tmp_path):
   out = tmp_path / "dump"
   rc = cli.main(["dump", "--dataset", str(dataset_root), "--camera", "realsense", "--scenes", "100",

@@ -45,6 +45,10 @@ configs, and tests/test_released.py checks that the two agree.
 from __future__ import annotations
 
 import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -315,3 +319,105 @@ def released_search_cropped(cloud, points, rotations, search: ReleasedSearch):
     for k in out:
       out[k].append(res[k][0])
   return {k: np.asarray(v) for k, v in out.items()}
+
+
+# ------------------------------------------------------------------ benchmark
+
+
+def benchmark(sizes, n_candidates: int = 1000, reps: int = 3, seed: int = 0, config=None):
+  """The detector's jitted released search (graspjax.released, ``DetectorConfig.search =
+  'released'``) against this port, interleaved, on the same frame and candidates.
+
+  Per image size: one synthetic tabletop frame (tests/test_fas_scenes.synthetic_frame,
+  GraspNet Kinect K scaled to the size; the search cloud is the whole frame, voxelised
+  at 5 mm, as the switch does) and ``n_candidates`` random candidates
+  (tests/test_fas_scenes.random_candidates). J = graspjax.released.released_search
+  (jitted, compiled first; includes the per-frame voxelisation), N = this port
+  (:func:`released_search` with :func:`from_config`; includes its voxelisation), timed
+  J, N, J, N, ... Agreement: fraction of candidates where J's (valid, width, delta,
+  translation) equal N's, on the candidates J covers; J's covered fraction.
+
+  Returns a JSON-able dict.
+  """
+  import subprocess
+
+  import jax
+  import jax.numpy as jnp
+
+  from fas import kinect_K  # experiments/benchmarks/fas.py
+  from graspjax import released
+  from test_fas_scenes import random_candidates, synthetic_frame
+
+  config = released.ReleasedConfig() if config is None else config
+  dev = jax.devices()[0]
+  out = {"benchmark": "released_search", "device": f"{dev.platform}:{dev.device_kind}",
+         "cpu_count": os.cpu_count(), "jax": jax.__version__, "numpy": np.__version__,
+         "candidates_per_image": n_candidates, "reps": reps, "config": dataclasses.asdict(config),
+         "frame": "tests/test_fas_scenes.synthetic_frame, GraspNet Kinect K scaled", "sizes": {}}
+  fn = jax.jit(released.released_search, static_argnames="config")
+  twin = from_config(config)
+  for hw in sizes:
+    rec = {"uptime_at_start": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()}
+    depth, K, _ = synthetic_frame(seed, hw, kinect_K(hw))
+    pts, rot, _ = random_candidates(depth, K, n_candidates, seed=seed + 1, grid_hw=(72, 96))
+    args = tuple(jnp.asarray(a) for a in (depth, K, pts, rot))
+    t = time.perf_counter()
+    jax.block_until_ready(fn(*args, config=config))
+    rec["jit_first_call_s"] = round(time.perf_counter() - t, 2)
+    methods = {"J_graspjax_released_jit": lambda: jax.tree.map(np.asarray, jax.block_until_ready(fn(*args, config=config))),
+               "N_numpy_port": lambda: released_search(depth_cloud(depth, K), pts, rot, twin)}
+    runs = {k: [] for k in methods}
+    results = {}
+    for _ in range(reps):
+      for name, f in methods.items():
+        t = time.perf_counter()
+        results[name] = f()
+        runs[name].append(time.perf_counter() - t)
+    med = {k: float(np.median(v)) for k, v in runs.items()}
+    j, n = results["J_graspjax_released_jit"], results["N_numpy_port"]
+    cov = j.covered
+    same = (j.valid == n["valid"]) & (~j.valid | (
+      np.isclose(j.width, n["width"], atol=1e-7) & np.isclose(j.delta, n["delta"], atol=1e-7)
+      & np.all(np.isclose(j.translation, n["translation"], atol=1e-6), 1)))
+    rec.update({"image_hw": list(hw), "valid_pixels": int((depth > 0).sum()),
+                "voxels": int(n["cloud_points"]),
+                "ms_per_image": {k: round(1000 * v, 1) for k, v in med.items()},
+                "runs_s": {k: [round(x, 3) for x in v] for k, v in runs.items()},
+                "port_over_jit": round(med["N_numpy_port"] / med["J_graspjax_released_jit"], 1),
+                "J_covered_fraction": float(cov.mean()),
+                "J_equals_N_on_covered": float(same[cov].mean()),
+                "uncovered_rejected": bool(not j.valid[~cov].any()),
+                "accepted_fraction": {"J": float(j.valid.mean()), "N": float(n["valid"].mean())}})
+    out["sizes"][f"{hw[0]}x{hw[1]}"] = rec
+  return out
+
+
+def main(argv=None):
+  import argparse
+  import json
+
+  ap = argparse.ArgumentParser(description=benchmark.__doc__.split("\n")[0])
+  ap.add_argument("--sizes", default="360x640,720x1280", help="HxW[,HxW...]")
+  ap.add_argument("--candidates", type=int, default=1000)
+  ap.add_argument("--reps", type=int, default=3)
+  ap.add_argument("--seed", type=int, default=0)
+  ap.add_argument("--set", dest="overrides", action="append", default=[],
+                  help="ReleasedConfig field=value (repeatable), e.g. max_slab=8192")
+  ap.add_argument("--out", help="also write the JSON here")
+  a = ap.parse_args(argv)
+  from graspjax import config as config_lib, released
+  from graspjax.io import atomic_write_text
+
+  config = config_lib.apply_overrides(released.ReleasedConfig(), a.overrides)
+  sizes = [tuple(int(v) for v in s.split("x")) for s in a.sizes.split(",")]
+  text = json.dumps(benchmark(sizes, a.candidates, a.reps, a.seed, config), indent=2)
+  print(text)
+  if a.out:
+    atomic_write_text(a.out, text + "\n")
+
+
+if __name__ == "__main__":
+  ROOT = Path(__file__).resolve().parents[2]
+  for p in (ROOT / "tests", ROOT, ROOT / "experiments" / "benchmarks"):
+    sys.path.insert(0, str(p))
+  main()
