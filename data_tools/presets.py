@@ -103,9 +103,11 @@ SMALL_SCENE = SceneConfig(num_objects=(6, 10), region_radius=0.15, region_aspect
                           cap_azimuth_deg=(-120.0, -60.0))
 """`small`'s layout, GraspNet-like: 6-10 objects on an ellipse of semi-axes 0.30 m (table x,
 the image's horizontal axis) x 0.15 m, seen from a cap of azimuths -120..-60 degrees, so
-objects reach the realsense frame's left and right edges (about 8% of the object centres
-fall outside the old 4:3 centre crop, none with ``small_v1``'s 0.14 m disc; the wide kinect
-frame keeps every object inside its crop, as GraspNet's do)."""
+objects reach the realsense frame's left and right edges. Measured on the generated test
+scenes (every 16th frame): 3.9% of the realsense object centres lie inside the frame but
+outside the old 4:3 centre crop and 6.3% outside the frame (objects cut by its edge), where
+``tiny``'s 0.14 m disc gives 0% and 0%; the wide kinect frame keeps its objects inside the
+crop (0.1%)."""
 
 
 PRESETS: dict[str, DatasetConfig] = {

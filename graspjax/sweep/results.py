@@ -55,6 +55,42 @@ def bootstrap_interval(groups: list[list[dict]], metric: str = "AP", level: floa
   return float(lo), float(hi)
 
 
+def difference_interval(groups_a: list[list[dict]], groups_b: list[list[dict]], metric: str = "AP",
+                        level: float = 0.95, samples: int = BOOTSTRAP_SAMPLES,
+                        seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+  """``(mean(a) - mean(b), lo, hi)``: a paired percentile bootstrap interval of the
+  difference between two cells scored on the same test images (same splits, scenes and
+  frames), e.g. two methods or two frame handlings. Each resample draws scenes, then frames
+  within them, once and applies the draw to both cells (see :func:`bootstrap_interval`, whose
+  groups these are), so the image-to-image variation both share cancels.
+
+  Raises ValueError when the cells were scored on different images.
+  """
+  import numpy as np  # noqa: PLC0415
+
+  if len(groups_a) != len(groups_b):
+    raise ValueError(f"difference_interval: {len(groups_a)} vs {len(groups_b)} splits")
+  rng = np.random.default_rng(seed)
+  stats = np.zeros(samples)
+  point = 0.0
+  for ga, gb in zip(groups_a, groups_b):
+    ref = ga[0]
+    for g in list(ga[1:]) + list(gb):
+      if g["scenes"] != ref["scenes"] or g["frames"] != ref["frames"]:
+        raise ValueError("difference_interval: the cells were scored on different images "
+                         f"({ref['scenes']} x {len(ref['frames'])} vs {g['scenes']} x {len(g['frames'])})")
+    diff = (np.asarray([g[metric] for g in ga], np.float64).mean(0)
+            - np.asarray([g[metric] for g in gb], np.float64).mean(0))  # (scenes, frames)
+    point += float(diff.mean())
+    n_s, n_f = diff.shape
+    scenes = rng.integers(0, n_s, (samples, n_s))
+    frames = rng.integers(0, n_f, (samples, n_s, n_f))
+    stats += diff[scenes[..., None], frames].mean((1, 2))
+  stats /= len(groups_a)
+  lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
+  return point / len(groups_a), float(lo), float(hi)
+
+
 def results_to_records(results: list[dict]) -> list[dict]:
   """Per-trial results -> flat records ``{trial, <axis>: label, split, AP, AP0.8, AP0.4}``
   with a ``mean`` split (mean over the trial's splits) added per trial. Trials scored with

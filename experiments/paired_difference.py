@@ -1,0 +1,68 @@
+"""Paired differences between rows of a sweep, with bootstrap 95% intervals.
+
+For every camera of a sweep workdir, the mean AP (over seen / similar / novel) of row A
+minus row B, both averaged over their seeds, with a paired bootstrap interval over the
+test scenes and frames they share (graspjax.sweep.results.difference_interval). Rows are
+values of one axis (``--axis``, default ``variant``); ``--pair A=B`` is repeatable.
+
+  python experiments/paired_difference.py runs/sweeps/frame_small --axis variant \\
+    --pair "AVN(RGB)+FAS, whole / frame depth (after)=AVN(RGB)+FAS, crop / network depth (before)"
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from graspjax.sweep.results import difference_interval  # noqa: E402
+
+SPLITS = ("seen", "similar", "novel")
+
+
+def load_trials(workdir: Path) -> list[dict]:
+  trials = [json.loads(p.read_text()) for p in sorted((workdir / "trials").glob("*/result.json"))]
+  if not trials:
+    raise SystemExit(f"{workdir}/trials: no finished trial (run the sweep first)")
+  return trials
+
+
+def groups(trials, axis: str, value: str, camera: str, metric: str):
+  rows = [t for t in trials if t["labels"].get(axis) == value and t["labels"].get("camera") == camera]
+  if not rows:
+    return None, []
+  if any(not all(s in (t.get("images") or {}) for s in SPLITS) for t in rows):
+    raise SystemExit(f"{axis}={value!r} ({camera}): a trial has no per-image results")
+  return [[t["images"][s] for t in rows] for s in SPLITS], sorted(t["labels"].get("seed", "") for t in rows)
+
+
+def main(argv=None) -> int:
+  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  ap.add_argument("workdir", type=Path)
+  ap.add_argument("--axis", default="variant")
+  ap.add_argument("--pair", action="append", required=True, metavar="A=B")
+  ap.add_argument("--metric", default="AP")
+  args = ap.parse_args(argv)
+  trials = load_trials(args.workdir)
+  cameras = sorted({t["labels"].get("camera") for t in trials})
+  print(f"| camera | A | B | seeds (A; B) | mean {args.metric} A - B | 95% interval |")
+  print("|---|---|---|---|---|---|")
+  for pair in args.pair:
+    a, sep, b = pair.partition("=")
+    if not sep:
+      raise SystemExit(f"--pair {pair!r}: expected A=B")
+    for cam in cameras:
+      ga, sa = groups(trials, args.axis, a, cam, args.metric)
+      gb, sb = groups(trials, args.axis, b, cam, args.metric)
+      if ga is None or gb is None:
+        continue
+      d, lo, hi = difference_interval(ga, gb, args.metric)
+      print(f"| {cam} | {a} | {b} | {','.join(sa)}; {','.join(sb)} | {d:+.1f} | [{lo:+.1f}, {hi:+.1f}] |")
+  return 0
+
+
+if __name__ == "__main__":
+  raise SystemExit(main())

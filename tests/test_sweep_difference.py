@@ -1,0 +1,33 @@
+"""Paired bootstrap interval of a difference between two sweep cells."""
+
+import numpy as np
+import pytest
+
+from graspjax.sweep.results import bootstrap_interval, difference_interval
+
+
+def _table(values, scenes=(100, 101, 102), frames=(0, 16, 32, 48)):
+  return {"scenes": list(scenes), "frames": list(frames), "AP": np.asarray(values).tolist()}
+
+
+def test_a_shared_image_effect_cancels_in_the_paired_difference():
+  rng = np.random.default_rng(0)
+  image = rng.uniform(0, 40, (3, 4))  # hard and easy images: both methods feel them
+  a = [[_table(image + 2.0 + rng.normal(0, 0.1, (3, 4)))] for _ in range(2)]
+  b = [[_table(image)] for _ in range(2)]
+  d, lo, hi = difference_interval(a, b)
+  assert d == pytest.approx(np.mean([np.mean(g[0]["AP"]) for g in a]) - image.mean())
+  assert 1.8 < lo < d < hi < 2.2  # tight: the image variation cancels
+  # unpaired, the two cells' own intervals overlap although A beats B on every image
+  lo_a, hi_a = bootstrap_interval(a)
+  lo_b, hi_b = bootstrap_interval(b)
+  assert lo_a < hi_b
+
+
+def test_the_difference_of_a_cell_with_itself_is_zero_and_other_images_are_refused():
+  rng = np.random.default_rng(1)
+  g = [[_table(rng.uniform(0, 40, (3, 4)))]]
+  assert difference_interval(g, g) == (0.0, 0.0, 0.0)
+  other = [[_table(rng.uniform(0, 40, (3, 4)), frames=(0, 8, 16, 24))]]
+  with pytest.raises(ValueError, match="different images"):
+    difference_interval(g, other)
