@@ -10,8 +10,8 @@ pure JAX function with static shapes, so the detector can run it in place of
    (:func:`graspjax.geometry.depth_to_points`), voxel down-sampled at ``config.voxel``
    (5 mm): open3d's ``voxel_down_sample``, the mean of the points of every occupied voxel
    of a grid anchored at the cloud's minimum minus half a voxel
-   (:func:`voxel_down_sample`: a lexicographic sort of the voxel keys and a segment sum
-   into a static ``config.max_voxels`` buffer, with a ``fits`` flag). The release first
+   (:func:`voxel_down_sample`: a sort of packed voxel keys and a segment sum into a
+   static ``config.max_voxels`` buffer, with a ``fits`` flag). The release first
    crops the cloud to the ground-truth foreground's bounding box (+ 2 cm); that needs
    ground truth, so it is not done here: the whole frame is the search cloud.
 2. **Grid.** Every candidate (contact point ``p``, rotation ``R``, columns [approach,
@@ -39,7 +39,10 @@ pure JAX function with static shapes, so the detector can run it in place of
    that keeps its best-scored survivor: the SMALLEST shift (toward the camera), then the
    widest opening (``config.select = 'released'``; ``'paper'`` = deepest, then
    narrowest). The per-candidate choice is made here directly; the NMS across
-   candidates is the detector's. ``config.score = 'released'`` also adds the release's
+   candidates is the detector's. (The one case that differs: when another candidate's
+   grasp suppresses this candidate's best survivor, the release can still keep one of
+   its other survivors if it lies 3 cm or more from the suppressor; here the candidate
+   then has no grasp.) ``config.score = 'released'`` also adds the release's
    ``w/10 - delta`` to the output score (default ``'candidate'``: the candidate's score,
    as FAS).
 
@@ -142,11 +145,14 @@ class ReleasedConfig:
                        f"chunk >= 1, got {self.max_voxels}, {self.max_slab}, {self.max_points}, "
                        f"{self.chunk}")
     if self.shift not in ("camera_z", "approach"):
-      raise ValueError(f"ReleasedConfig.shift: expected 'camera_z' or 'approach', got {self.shift!r}")
+      raise ValueError("ReleasedConfig.shift: expected 'camera_z' or 'approach', "
+                       f"got {self.shift!r}")
     if self.select not in ("released", "paper"):
-      raise ValueError(f"ReleasedConfig.select: expected 'released' or 'paper', got {self.select!r}")
+      raise ValueError("ReleasedConfig.select: expected 'released' or 'paper', "
+                       f"got {self.select!r}")
     if self.score not in ("candidate", "released"):
-      raise ValueError(f"ReleasedConfig.score: expected 'candidate' or 'released', got {self.score!r}")
+      raise ValueError("ReleasedConfig.score: expected 'candidate' or 'released', "
+                       f"got {self.score!r}")
 
 
 # ------------------------------------------------------------------ host-side constants
@@ -294,8 +300,8 @@ def voxel_down_sample(points, valid, voxel: float, max_voxels: int):
   n_voxels = jnp.sum(start.astype(jnp.int32))
   # each voxel's x key (sorted, non-decreasing; _BIG_KEY in empty rows)
   kx = (sk // (ny * nz)).astype(jnp.int32)
-  voxel_kx = jnp.full((max_voxels,), _BIG_KEY, jnp.int32).at[jnp.where(start, rank, max_voxels)].set(
-    kx, mode="drop")
+  slot = jnp.where(start, rank, max_voxels)
+  voxel_kx = jnp.full((max_voxels,), _BIG_KEY, jnp.int32).at[slot].set(kx, mode="drop")
   return VoxelCloud(means, mask, (n_voxels <= max_voxels) & packable, voxel_kx, lo[0])
 
 
@@ -349,9 +355,9 @@ def _slab(cloud: VoxelCloud, point, rotation, config: ReleasedConfig):
   centre and half extent of :func:`search_box`); a voxel mean lies inside its voxel, so
   only keys ``floor((x - x0) / voxel)`` over that interval (grown by 0.1 mm) matter, and
   they are contiguous in the sorted buffer. ``cloud`` carries ``S`` empty rows at its
-  end (:func:`search_cloud`), so the read is not clamped (it would still be right). Returns ``(means (S, 3),
-  mask (S,), fits)`` with ``S = config.max_slab`` (``fits`` False when the run is
-  longer).
+  end (:func:`search_cloud`), so the read is not clamped (it would still be right).
+  Returns ``(means (S, 3), mask (S,), fits)`` with ``S = config.max_slab`` (``fits``
+  False when the run is longer).
   """
   lo, hi = search_box(config)
   centre, half = (lo + hi) / 2, (hi - lo) / 2
@@ -417,7 +423,8 @@ def candidate_counts(cloud: VoxelCloud, point, rotation, config: ReleasedConfig)
     outer = (y[None] > -(widths / 2 + f)) & (y[None] < widths / 2 + f)  # (n_w, P)
     left_in, right_in = y[None] < -widths / 2, y[None] > widths / 2
     fingers = in_len[None] & (left_in | right_in)
-    back = ((x <= d - L) & (x > d - L - f)) | ((x <= d - L - f) & (x > d - L - f - c))  # palm, corridor
+    palm = (x <= d - L) & (x > d - L - f)
+    back = palm | ((x <= d - L - f) & (x > d - L - f - c))  # palm or corridor
     occupied = in_h[None] & outer & (fingers | back[None])
     inner = in_h[None] & in_len[None] & ~left_in & ~right_in
     n_occ.append(jnp.sum(occupied.astype(jnp.int32), axis=1))

@@ -82,15 +82,18 @@ def test_voxel_down_sample_matches_the_twin_and_flags_overflow():
     kx = np.asarray(cloud.kx)[: len(ref)]
     assert (np.diff(kx) >= 0).all()  # the slab lookup relies on it
     x0 = float(cloud.x0)
-    assert ((ref[:, 0] >= x0 + kx * 0.005 - 1e-6) & (ref[:, 0] <= x0 + (kx + 1) * 0.005 + 1e-6)).all()
-  small = jax.jit(released.voxel_down_sample, static_argnums=(2, 3))(pts_junk, valid, 0.005, len(ref) - 1)
+    assert (ref[:, 0] >= x0 + kx * 0.005 - 1e-6).all()
+    assert (ref[:, 0] <= x0 + (kx + 1) * 0.005 + 1e-6).all()
+  vds = jax.jit(released.voxel_down_sample, static_argnums=(2, 3))
+  small = vds(pts_junk, valid, 0.005, len(ref) - 1)
   assert not bool(small.fits)
   np.testing.assert_allclose(np.asarray(small.means), ref[:-1], atol=2e-7)
 
 
 def test_count_thresholds_are_the_released_ratios():
-  for cfg in (SHIPPED, PAPER_GRID, dataclasses.replace(PAPER_GRID, collision_thresh=0.01, empty_thresh=0.05,
-                                                       voxel=0.004, approach_dist=0.0)):
+  other = dataclasses.replace(PAPER_GRID, collision_thresh=0.01, empty_thresh=0.05, voxel=0.004,
+                              approach_dist=0.0)
+  for cfg in (SHIPPED, PAPER_GRID, other):
     collide_at, inner_at = released.count_thresholds(cfg)
     width, _ = released.grid(cfg)
     h, L, f, v3 = cfg.height, cfg.finger_length, cfg.finger_width, cfg.voxel ** 3
@@ -120,7 +123,8 @@ def test_every_grid_verdict_matches_the_twin(frames):
   pts, rot, _ = random_candidates(depth, K, 40, seed=5)
   grid = dataclasses.replace(SHIPPED, widths=(0.04, 0.07, 0.10), deltas=(-0.02, 0.0, 0.01))
   for cfg in (grid, dataclasses.replace(grid, shift="approach")):
-    n_occ, n_inner, fits, cloud_fits = jax.tree.map(np.asarray, released.counts_jit(depth, K, pts, rot, config=cfg))
+    n_occ, n_inner, fits, cloud_fits = jax.tree.map(
+      np.asarray, released.counts_jit(depth, K, pts, rot, config=cfg))
     assert cloud_fits and fits.all()
     collide_at, inner_at = released.count_thresholds(cfg)
     s = rf.from_config(cfg)
@@ -149,20 +153,20 @@ def test_released_search_matches_the_twin_on_synthetic_frames(frames):
     ok = got.valid
     # shipped: one width, shifts along the camera z axis only
     assert (got.width[ok] == np.float32(0.10)).all()
-    np.testing.assert_allclose(got.translation[ok] - pts[ok],
-                               np.stack([0 * got.delta, 0 * got.delta, got.delta], -1)[ok], atol=1e-7)
+    shift = np.stack([0 * got.delta, 0 * got.delta, got.delta], -1)
+    np.testing.assert_allclose(got.translation[ok] - pts[ok], shift[ok], atol=1e-7)
 
 
 def test_small_buffers_reject_only_uncovered_candidates(frames):
   depth, K = frames[1]
   pts, rot, _ = random_candidates(depth, K, 200, seed=7)
   ref = _twin(depth, K, pts, rot, SHIPPED)
-  for cfg in (dataclasses.replace(SHIPPED, max_slab=1500, max_points=4096),
-              dataclasses.replace(SHIPPED, max_slab=0, max_points=300)):
-    got = released.released_search_jit(depth, K, pts, rot, config=cfg)
-    assert 0.05 < np.asarray(got.covered).mean() < 0.95, cfg  # the buffers do bind
-    _assert_same_choice(got, ref, str(cfg))
-  got = released.released_search_jit(depth, K, pts, rot, config=dataclasses.replace(SHIPPED, max_voxels=100))
+  cfg = dataclasses.replace(SHIPPED, max_slab=2500, max_points=400)  # both buffers bind sometimes
+  got = released.released_search_jit(depth, K, pts, rot, config=cfg)
+  assert 0.05 < np.asarray(got.covered).mean() < 0.95
+  _assert_same_choice(got, ref, str(cfg))
+  few = dataclasses.replace(SHIPPED, max_voxels=100)
+  got = released.released_search_jit(depth, K, pts, rot, config=few)
   assert not np.asarray(got.covered).any() and not np.asarray(got.valid).any()
 
 
@@ -194,7 +198,8 @@ def test_detector_switch_runs_the_released_search(frames):
   m = out.mask
   assert m.sum() >= 5
   # the candidates the detector searched, through the twin: the same survivors
-  cand = jax.tree.map(np.asarray, jax.jit(detector.decode, static_argnames="config")(depth, K, avh, config=cfg))
+  decode = jax.jit(detector.decode, static_argnames="config")
+  cand = jax.tree.map(np.asarray, decode(depth, K, avh, config=cfg))
   ref = _twin(depth, K, cand["point"], cand["rotation"], cfg.released)
   ref_valid = ref["valid"] & cand["mask"]
   score = cand["score"] + ref["width"] / 10 - ref["delta"]  # score='released'
@@ -204,10 +209,13 @@ def test_detector_switch_runs_the_released_search(frames):
   assert (out.width[m] == np.float32(0.10)).all() and (out.depth[m] == np.float32(0.04)).all()
   assert (out.height[m] == np.float32(0.02)).all() and (np.diff(out.score[m]) <= 0).all()
   # NMS as for FAS: the survivors are the official NMS of all searched grasps
-  g = grasps.Grasps(score=jnp.asarray(score, jnp.float32), width=jnp.asarray(ref["width"], jnp.float32),
-                    height=jnp.full((len(score),), 0.02), depth=jnp.full((len(score),), 0.04),
-                    rotation=jnp.asarray(cand["rotation"]), translation=jnp.asarray(ref["translation"], jnp.float32),
-                    object_id=jnp.full((len(score),), -1, jnp.int32), mask=jnp.asarray(ref_valid))
+  n = len(score)
+  g = grasps.Grasps(score=jnp.asarray(score, jnp.float32),
+                    width=jnp.asarray(ref["width"], jnp.float32), height=jnp.full((n,), 0.02),
+                    depth=jnp.full((n,), 0.04),
+                    rotation=jnp.asarray(cand["rotation"]),
+                    translation=jnp.asarray(ref["translation"], jnp.float32),
+                    object_id=jnp.full((n,), -1, jnp.int32), mask=jnp.asarray(ref_valid))
   kept = jax.tree.map(np.asarray, grasps.nms(g, 0.03, np.deg2rad(30.0)))
   assert kept.mask.sum() == m.sum()
 
@@ -216,10 +224,22 @@ def test_detector_switch_runs_the_released_search(frames):
 def test_dump_with_the_released_search(dataset_root, tmp_path):
   out = tmp_path / "dump"
   rc = cli.main(["dump", "--dataset", str(dataset_root), "--camera", "realsense", "--scenes", "100",
-                 "--frames", "1", "--source", "random", "--image-wh", "128,96", "--quiet", "--out", str(out),
+                 "--frames", "1", "--source", "random", "--image-wh", "128,96", "--quiet",
+                 "--out", str(out),
                  "--set", "search=released", "--set", "top_n=200"])
   assert rc == 0
   files = sorted(out.rglob("*.npy"))
   assert len(files) == 1
   a = grasps.read_dump(files[0])
   assert len(a) > 0 and np.allclose(a[:, 1], 0.10) and np.allclose(a[:, 3], 0.04)
+
+
+def test_bad_settings_are_refused_by_name():
+  with pytest.raises(ValueError, match="DetectorConfig.search"):
+    detector.DetectorConfig(search="fast")
+  with pytest.raises(ValueError, match="ReleasedConfig.shift"):
+    released.ReleasedConfig(shift="z")
+  with pytest.raises(ValueError, match="widths and deltas"):
+    config_lib.apply_overrides(DET, ["search=released", "released.widths=[]"])
+  with pytest.raises(config_lib.ConfigError, match="search"):
+    config_lib.apply_overrides(DET, ["search=paper"])  # not a Literal value

@@ -357,14 +357,18 @@ def benchmark(sizes, n_candidates: int = 1000, reps: int = 3, seed: int = 0, con
   fn = jax.jit(released.released_search, static_argnames="config")
   twin = from_config(config)
   for hw in sizes:
-    rec = {"uptime_at_start": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()}
+    uptime = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    rec = {"uptime_at_start": uptime}
     depth, K, _ = synthetic_frame(seed, hw, kinect_K(hw))
     pts, rot, _ = random_candidates(depth, K, n_candidates, seed=seed + 1, grid_hw=(72, 96))
     args = tuple(jnp.asarray(a) for a in (depth, K, pts, rot))
     t = time.perf_counter()
     jax.block_until_ready(fn(*args, config=config))
     rec["jit_first_call_s"] = round(time.perf_counter() - t, 2)
-    methods = {"J_graspjax_released_jit": lambda: jax.tree.map(np.asarray, jax.block_until_ready(fn(*args, config=config))),
+    def run_jit():
+      return jax.tree.map(np.asarray, jax.block_until_ready(fn(*args, config=config)))
+
+    methods = {"J_graspjax_released_jit": run_jit,
                "N_numpy_port": lambda: released_search(depth_cloud(depth, K), pts, rot, twin)}
     runs = {k: [] for k in methods}
     results = {}
