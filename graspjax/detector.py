@@ -159,7 +159,7 @@ def decode(depth, K, avh, config: DetectorConfig):
               cell=jnp.stack([gy, gx], -1).astype(jnp.int32), cls=cls.astype(jnp.int32))
 
 
-def detect_one(depth, K, avh, config: DetectorConfig, key=None) -> grasps_lib.Grasps:
+def detect_one(depth, K, avh, config: DetectorConfig, key=None, cell_mask=None) -> grasps_lib.Grasps:
   """The whole detector for ONE image; see :func:`detect`."""
   avh = jnp.asarray(avh, jnp.float32)
   if config.source == "random" or config.tie_break > 0:
@@ -174,6 +174,8 @@ def detect_one(depth, K, avh, config: DetectorConfig, key=None) -> grasps_lib.Gr
 
     keep = planar_view_mask(config.num_views, config.num_angles, config.planar_cone_deg)
     avh = jnp.where(jnp.asarray(keep), avh, -jnp.inf)
+  if cell_mask is not None:  # e.g. the ground-truth workspace mask (graspjax.inference.FrameConfig)
+    avh = jnp.where(jnp.asarray(cell_mask, bool)[..., None], avh, -jnp.inf)
   cand = decode(depth, K, avh, config)
   if config.search == "released":
     res = released_lib.released_search(depth, K, cand["point"], cand["rotation"], config.released,
@@ -195,7 +197,7 @@ def detect_one(depth, K, avh, config: DetectorConfig, key=None) -> grasps_lib.Gr
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
-def detect(depth, K, avh, config: DetectorConfig, key=None) -> grasps_lib.Grasps:
+def detect(depth, K, avh, config: DetectorConfig, key=None, cell_mask=None) -> grasps_lib.Grasps:
   """Grasps of a batch of images.
 
   Args:
@@ -206,6 +208,9 @@ def detect(depth, K, avh, config: DetectorConfig, key=None) -> grasps_lib.Grasps
       first when ``window_min_depth`` is set).
     key: PRNG key (random source and tie-breaking), split per image; or a ``(B,)``
       array of per-image keys (results then do not depend on how images are batched).
+    cell_mask: optional bool ``(B, G_H, G_W)``: candidates only at True cells (applied
+      after the random source's draw and the tie-break noise, so it removes candidates
+      without changing the others).
 
   Returns: :class:`graspjax.grasps.Grasps` with ``(B, top_n)`` leaves (valid rows first,
   by score descending; NMS survivors only).
@@ -213,8 +218,11 @@ def detect(depth, K, avh, config: DetectorConfig, key=None) -> grasps_lib.Grasps
   b = depth.shape[0]
   key = jax.random.key(0) if key is None else key
   keys = jax.random.split(key, b) if key.ndim == 0 else key
-  return jax.vmap(lambda d, k, a, r: detect_one(d, k, a, config, r))(
-    jnp.asarray(depth, jnp.float32), jnp.asarray(K, jnp.float32), avh, keys)
+  if cell_mask is None:
+    return jax.vmap(lambda d, k, a, r: detect_one(d, k, a, config, r))(
+      jnp.asarray(depth, jnp.float32), jnp.asarray(K, jnp.float32), avh, keys)
+  return jax.vmap(lambda d, k, a, r, m: detect_one(d, k, a, config, r, m))(
+    jnp.asarray(depth, jnp.float32), jnp.asarray(K, jnp.float32), avh, keys, jnp.asarray(cell_mask, bool))
 
 
 def to_arrays(g: grasps_lib.Grasps) -> list[np.ndarray]:

@@ -80,12 +80,17 @@ class FrameConfig:
     fas_window: ``focal`` (default): ``fas.window`` and ``fas.max_points`` are sizes at
       :data:`graspjax.fas.REFERENCE_FOCAL` and grow with the searched image's focal length
       (:func:`graspjax.fas.scale_to_focal`); ``fixed``: used as given.
+    gt_workspace_mask: USES GROUND TRUTH (off by default): candidates only at AVH cells
+      where the frame's ground-truth segmentation (``label/NNNN.png``) shows an object, as
+      the authors' released code restricts candidates to the workspace. Dataset dumps only
+      (``predict`` has no segmentation); tables of such runs must say "GT workspace".
   """
 
   mode: str = "resize"
   fas_input: str = "frame"
   fas_stride: int = 1
   fas_window: str = "focal"
+  gt_workspace_mask: bool = False
 
   def __post_init__(self):
     for name, allowed in (("mode", frames_lib.FRAME_MODES), ("fas_input", ("frame", "network")),
@@ -258,6 +263,9 @@ def predict_frame(rgb, depth, K, config: DumpConfig, model=None, checkpoint=None
     predict = models.predictor(config.source, checkpoint, config.predictor_set)
     return np.asarray(predict(rgb, depth, np.asarray(K, np.float64)), np.float32).reshape(-1, 17)
 
+  if config.frame.gt_workspace_mask:
+    raise InputError("frame.gt_workspace_mask: a single frame has no ground-truth segmentation; "
+                     "it applies to dataset dumps only")
   image_wh = tuple(model.config.data.image_wh) if model is not None else config.image_wh
   rgb_n, depth_n, K_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)
   depth_s, K_s = search_view(config, depth, K, depth_n, K_n, image_wh)
@@ -297,24 +305,26 @@ def search_config(config: DumpConfig, K_s, image_hw) -> detector.DetectorConfig:
   return detector.prepare_config(det, K_s, image_hw)
 
 
-def _avn_detect_impl(variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, model_config, loss_config,
-                     det):
+def _avn_detect_impl(variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, cells, model_config,
+                     loss_config, det):
   from graspjax import avn, losses  # noqa: PLC0415
 
   logits = avn.apply(variables, {"rgb": rgb_n, "depth": depth_n, "K": K_n}, model_config, train=False)[0]
-  return detector.detect(depth_s, K_s, losses.avh_scores(logits, loss_config), det, keys)
+  return detector.detect(depth_s, K_s, losses.avh_scores(logits, loss_config), det, keys, cells)
 
 
 _AVN_DETECT = None
 
 
-def avn_detect(model, rgb_n, depth_n, K_n, depth_s, K_s, keys, det: detector.DetectorConfig):
+def avn_detect(model, rgb_n, depth_n, K_n, depth_s, K_s, keys, det: detector.DetectorConfig,
+               cells=None):
   """AVN + detector of a batch in ONE jitted call (``graspjax dump`` and ``predict``).
 
   Args:
     model: :class:`graspjax.train.InferenceModel`; rgb_n uint8 ``(B, h, w, 3)``, depth_n
       ``(B, h, w)`` and K_n ``(B, 3, 3)``: the network's view; depth_s ``(B, H, W)`` and
-      K_s ``(B, 3, 3)``: the searched one; keys ``(B,)`` per-frame PRNG keys.
+      K_s ``(B, 3, 3)``: the searched one; keys ``(B,)`` per-frame PRNG keys; cells:
+      optional bool ``(B, G_H, G_W)`` candidate cells (:func:`graspjax.detector.detect`).
 
   The AVH of a frame batched with others can differ from its AVH alone by float rounding
   of the batched convolutions (~2e-7, experiments/avn_batch_agreement.py), which can
@@ -325,7 +335,7 @@ def avn_detect(model, rgb_n, depth_n, K_n, depth_s, K_s, keys, det: detector.Det
 
   if _AVN_DETECT is None:
     _AVN_DETECT = jax.jit(_avn_detect_impl, static_argnames=("model_config", "loss_config", "det"))
-  return _AVN_DETECT(model.variables, rgb_n, depth_n, K_n, depth_s, K_s, keys,
+  return _AVN_DETECT(model.variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, cells,
                      model_config=model.config.model, loss_config=model.config.loss, det=det)
 
 
@@ -400,9 +410,25 @@ class _GroundTruth:
                                     jnp.asarray(depth_n) if lc.visibility else None)
 
 
+def workspace_cells(label, image_wh, mode: str, grid_hw) -> np.ndarray:
+  """bool ``(G_H, G_W)``: the AVH cells whose region of the frame holds at least one
+  object pixel of the segmentation ``label`` (``(H, W)`` ints, 0 = background), with the
+  pixel -> cell rule of :func:`graspjax.fas.cell_depths`."""
+  x0, y0, cw, ch = frames_lib.network_crop(label.shape, image_wh, mode)
+  region = np.asarray(label)[y0:y0 + ch, x0:x0 + cw] > 0
+  gh, gw = grid_hw
+  rows = np.floor((np.arange(ch) + 0.5) * (gh / ch)).astype(np.int64)
+  cols = np.floor((np.arange(cw) + 0.5) * (gw / cw)).astype(np.int64)
+  out = np.zeros((gh, gw), bool)
+  yy, xx = np.nonzero(region)
+  out[rows[yy], cols[xx]] = True
+  return out
+
+
 def _load_views(ds, scene: int, frame: int, config: DumpConfig, search_ds=None):
-  """Read, check and prepare one dataset frame: ``(rgb_n, depth_n, K_n, depth_s, K_s)``,
-  the network's view and the searched one (its depth from ``search_ds`` when given)."""
+  """Read, check and prepare one dataset frame: ``(rgb_n, depth_n, K_n, depth_s, K_s,
+  cell_mask)``, the network's view, the searched one (its depth from ``search_ds`` when
+  given) and the ground-truth workspace cells (None unless ``frame.gt_workspace_mask``)."""
   rgb, depth, K = _load_frame(ds, scene, frame)
   image_wh = tuple(config.image_wh)
   rgb_n, depth_n, K_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)
@@ -416,7 +442,9 @@ def _load_views(ds, scene: int, frame: int, config: DumpConfig, search_ds=None):
                        f"{np.asarray(K).tolist()})")
     depth_for_search_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)[1]
   depth_s, K_s = search_view(config, depth, K, depth_for_search_n, K_n, image_wh)
-  return rgb_n, depth_n, K_n, depth_s, K_s
+  cells = (workspace_cells(ds.label(scene, frame), image_wh, config.frame.mode, config.grid)
+           if config.frame.gt_workspace_mask else None)
+  return rgb_n, depth_n, K_n, depth_s, K_s, cells
 
 
 def dump_todo(ds, scenes: Sequence[int], out: Path, config: DumpConfig,
@@ -532,7 +560,9 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
         loaded = loaded + [loaded[-1]] * (bs - n)  # pad the last call to the static batch size
         frame_ids = [(scene, frame) for scene, frame, _ in chunk]
         frame_ids += [frame_ids[-1]] * (bs - n)
-        rgb_n, depth_n, K_n, depth_s, K_s = (np.stack(x) for x in zip(*loaded))
+        rgb_n, depth_n, K_n, depth_s, K_s, cells = zip(*loaded)
+        rgb_n, depth_n, K_n, depth_s, K_s = (np.stack(x) for x in (rgb_n, depth_n, K_n, depth_s, K_s))
+        cells = None if cells[0] is None else jnp.asarray(np.stack(cells))
         keys = jnp.stack([jax.random.fold_in(jax.random.fold_in(base_key, scene), frame)
                           for scene, frame in frame_ids])
         k_key = tuple(np.round(K_s[0], 3).ravel())
@@ -540,13 +570,13 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
           prepared[k_key] = search_config(config, K_s[0], depth_s[0].shape)
         if config.source == "avn":  # network and detector in one jitted call
           g = avn_detect(model, jnp.asarray(rgb_n), jnp.asarray(depth_n), jnp.asarray(K_n),
-                         jnp.asarray(depth_s), jnp.asarray(K_s), keys, prepared[k_key])
+                         jnp.asarray(depth_s), jnp.asarray(K_s), keys, prepared[k_key], cells)
         else:
           if config.source == "gt":
             avhs = jnp.stack([gt(scene, frame, d, k) for (scene, frame), d, k in zip(frame_ids, depth_n, K_n)])
           else:
             avhs = jnp.stack([random_avh(config)] * bs)
-          g = detector.detect(jnp.asarray(depth_s), jnp.asarray(K_s), avhs, prepared[k_key], keys)
+          g = detector.detect(jnp.asarray(depth_s), jnp.asarray(K_s), avhs, prepared[k_key], keys, cells)
         if i == 0:
           write_record()
         for (_, _, path), arr in zip(chunk, detector.to_arrays(g)[:n]):

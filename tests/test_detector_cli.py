@@ -180,7 +180,7 @@ def test_predict_and_dump_with_a_trained_avn(tmp_path):
   ds = GraspNetDataset(root, "realsense")
   for path in files:
     frame = int(path.stem)
-    rgb_n, depth_n, K_n, depth_s, K_s = inference._load_views(ds, 100, frame, config)
+    rgb_n, depth_n, K_n, depth_s, K_s, _ = inference._load_views(ds, 100, frame, config)
     det = inference.search_config(config, K_s, depth_s.shape)
     key = jax.random.fold_in(jax.random.fold_in(jax.random.key(0), 100), frame)
     g = detector.detect(jnp.asarray(depth_s)[None], jnp.asarray(K_s)[None],

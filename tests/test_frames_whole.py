@@ -167,3 +167,53 @@ def test_dump_config_takes_the_models_frame_mode_and_refuses_another():
     inference.resolve_dump_config("avn", model_config=model_config, overrides=["frame.mode=resize"])
   with pytest.raises(config_lib.ConfigError, match="frame.fas_input"):
     inference.resolve_dump_config("random", overrides=["frame.fas_input=pixels"])
+
+
+def test_workspace_cells_match_a_loop_over_pixels():
+  rng = np.random.default_rng(5)
+  h, w = 45, 80
+  label = np.zeros((h, w), np.uint8)
+  for _ in range(4):
+    y, x = rng.integers(0, h - 6), rng.integers(0, w - 9)
+    label[y:y + rng.integers(1, 6), x:x + rng.integers(1, 9)] = rng.integers(1, 5)
+  for mode, net_wh in (("resize", (64, 32)), ("crop", (64, 32))):
+    grid = (net_wh[1] // 4, net_wh[0] // 4)
+    got = inference.workspace_cells(label, net_wh, mode, grid)
+    x0, y0, cw, ch = frames.network_crop((h, w), net_wh, mode)
+    ref = np.zeros(grid, bool)
+    for v in range(y0, y0 + ch):
+      for u in range(x0, x0 + cw):
+        if label[v, u] > 0:
+          ref[int((v - y0 + 0.5) * grid[0] / ch), int((u - x0 + 0.5) * grid[1] / cw)] = True
+    np.testing.assert_array_equal(got, ref)
+    assert 0 < ref.sum() < ref.size
+
+
+def test_gt_workspace_mask_keeps_grasps_on_objects_only(tiny_dataset, tmp_path):
+  from graspjax.data.graspnet import GraspNetDataset
+
+  ds = GraspNetDataset(tiny_dataset, "realsense")
+  base = inference.resolve_dump_config("random", "realsense", ["top_n=300"], image_wh=(64, 64),
+                                       frames=1, seed=2)
+  masked = dataclasses.replace(base, frame=dataclasses.replace(base.frame, gt_workspace_mask=True))
+  counts = {}
+  for name, cfg in (("plain", base), ("masked", masked)):
+    out = tmp_path / name
+    inference.dump(ds, [100], out, cfg, progress=False, log=None)
+    g = np.load(out / "scene_0100" / "realsense" / "0000.npy")
+    assert json.loads((out / "dump_config.json").read_text())["frame"]["gt_workspace_mask"] == (name == "masked")
+    label = ds.label(100, 0)
+    K = ds.camK(100)
+    t = g[:, 13:16]
+    u = np.clip(np.round(K[0, 0] * t[:, 0] / t[:, 2] + K[0, 2]).astype(int), 0, label.shape[1] - 1)
+    v = np.clip(np.round(K[1, 1] * t[:, 1] / t[:, 2] + K[1, 2]).astype(int), 0, label.shape[0] - 1)
+    cells = inference.workspace_cells(label, (64, 64), "resize", (16, 16))
+    gy = np.floor((v + 0.5) * 16 / label.shape[0]).astype(int)
+    gx = np.floor((u + 0.5) * 16 / label.shape[1]).astype(int)
+    counts[name] = (len(g), int((~cells[gy, gx]).sum()))
+  assert counts["masked"][0] > 0
+  assert counts["plain"][1] > 0  # random candidates also land on the table ...
+  assert counts["masked"][1] <= 0.05 * counts["masked"][0]  # ... masked ones (almost) never
+  with pytest.raises(frames.InputError, match="gt_workspace_mask"):
+    inference.predict_frame(np.zeros((90, 160, 3), np.uint8), np.ones((90, 160), np.float32),
+                            ds.camK(100), masked)
