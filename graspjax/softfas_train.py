@@ -58,7 +58,7 @@ import dataclasses
 import functools
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import flax.struct
 import jax
@@ -94,6 +94,10 @@ class SoftFASLossConfig:
     dims_learning_rate: Adam learning rate of the dimensions' log-scales.
     init_from: a ``graspjax train`` AVN workdir whose latest params and batch statistics
       start this run (fine-tuning; '' = the usual init). Its model config must match.
+    kernel: 'factored' (default): :func:`soft_fas_factored`, the same function as
+      :func:`graspjax.fas.soft_fas` evaluated per axis (about 10x fewer transcendentals);
+      'reference': :func:`graspjax.fas.soft_fas` itself. With ``fas.occlusion_thickness >
+      0`` the reference is used either way (its occluded segments do not factor).
   """
 
   weight_feasibility: float = 0.0
@@ -108,6 +112,7 @@ class SoftFASLossConfig:
   weight_calibration: float = 1.0
   dims_learning_rate: float = 1e-2
   init_from: str = ""
+  kernel: Literal["factored", "reference"] = "factored"
 
   @property
   def active(self) -> bool:
@@ -136,7 +141,8 @@ class SoftFASTrainConfig(train_lib.TrainConfig):
                 f"softfas.top_n {s.top_n} >= 1")
     bad = [d for d in s.learn_dims if d not in DIM_FIELDS]
     if bad or len(set(s.learn_dims)) != len(s.learn_dims):
-      raise err(f"softfas.learn_dims {list(s.learn_dims)}: expected distinct names from {list(DIM_FIELDS)}")
+      raise err(f"softfas.learn_dims {list(s.learn_dims)}: expected distinct names from "
+                f"{list(DIM_FIELDS)}")
     if "corridor_length" in s.learn_dims and s.fas.corridor_length <= 0:
       raise err("softfas.learn_dims has corridor_length but softfas.fas.corridor_length is 0 (the "
                 "corridor is off; a log-scale cannot move 0)")
@@ -203,8 +209,8 @@ def create_state(config: SoftFASTrainConfig, mesh) -> tuple[SoftFASState, SoftFA
       same = jax.tree.structure(mine) == jax.tree.structure(theirs) and all(
         a.shape == b.shape for a, b in zip(jax.tree.leaves(mine), jax.tree.leaves(theirs)))
       if not same:
-        raise config_lib.ConfigError(f"softfas.init_from {source}: its {name} do not fit this run's model "
-                                     f"config (model.* differs from {source}/config.json)")
+        raise config_lib.ConfigError(f"softfas.init_from {source}: its {name} do not fit this run's "
+                                     f"model config (model.* differs from {source}/config.json)")
     state = state.replace(
       params=jax.tree.map(lambda x, s: jax.device_put(x, s), model.variables["params"], shardings.params),
       batch_stats=jax.tree.map(lambda x, s: jax.device_put(x, s), model.variables["batch_stats"],
@@ -222,6 +228,90 @@ def gripper_dims(log_scales: jax.Array, config: fas_lib.FASConfig) -> fas_lib.Gr
 def learn_mask(config: SoftFASTrainConfig) -> np.ndarray:
   """float32 ``(len(DIM_FIELDS),)``: 1 for the learned dimensions."""
   return np.array([1.0 if f in config.softfas.learn_dims else 0.0 for f in DIM_FIELDS], np.float32)
+
+
+# ---------------------------------------------------------------- factored soft FAS
+
+
+def _log_slab(a, lo, hi, tau):
+  """``log sigmoid((a - lo) / tau) + log sigmoid((hi - a) / tau)`` (one axis of
+  :func:`graspjax.fas._log_in_box`), broadcast."""
+  return jax.nn.log_sigmoid((a - lo) / tau) + jax.nn.log_sigmoid((hi - a) / tau)
+
+
+def soft_fas_factored_candidate(depth, K, point, rotation, config: fas_lib.FASConfig,
+                                dims: fas_lib.GripperDims | None = None, tau: float = 1e-3,
+                                count_tau: float = 0.25) -> fas_lib.SoftFASResult:
+  """:func:`graspjax.fas.soft_fas_candidate` (no occlusion) for ONE candidate, factored.
+
+  The soft membership of a point in a gripper box is a product of one factor per axis
+  (``exp`` of the sum of :func:`_log_slab` terms). Along the approach axis only ``delta``
+  moves the boxes, across it only ``w``, and the height slab is fixed, so for the whole
+  ``(w, delta)`` grid the soft collision and grasp-space counts are sums over points of
+  ``X[delta, p] * Y[p, w] * Z[p]``: small matmuls of ``(n_d, P)`` and ``(P, n_w)``
+  factors instead of ``n_d * n_w * P`` box tests (the hard search's ``'factored'`` method,
+  with sigmoids). Same function as the reference up to float rounding (tests).
+
+  Args: as :func:`graspjax.fas.soft_fas_candidate` (``depth (H, W)`` with ``H, W >=
+  config.window``; the window origin from :func:`graspjax.fas.window_origin`, constant).
+
+  Returns: :class:`graspjax.fas.SoftFASResult`.
+  """
+  if config.occlusion_thickness > 0:
+    raise ValueError("soft_fas_factored_candidate: occlusion_thickness > 0 does not factor; use "
+                     "graspjax.fas.soft_fas_candidate")
+  dims = fas_lib.gripper_dims(config) if dims is None else dims
+  point = jnp.asarray(point, jnp.float32)
+  rotation = jnp.asarray(rotation, jnp.float32)
+  K = jnp.asarray(K, jnp.float32)
+  v0, u0, _ = fas_lib.window_origin(jax.lax.stop_gradient(point), jax.lax.stop_gradient(rotation),
+                                    jax.lax.stop_gradient(K), depth.shape, config)
+  pts, valid = fas_lib.window_points(depth, K, v0, u0, config.window)
+  local = (pts - point) @ rotation  # (P, 3) gripper frame, relative to p
+  uw, ud, flat = fas_lib._grid_axes(config)
+  uw, ud = jnp.asarray(uw), jnp.asarray(ud)
+  x = local[None, :, 0] - ud[:, None]  # (n_d, P)
+  y = local[:, 1][:, None]  # (P, 1)
+  half = uw[None, :] / 2  # (1, n_w)
+  d, h, f, b = dims.grasp_depth, dims.height, dims.finger_width, dims.depth_base
+  vz = valid.astype(jnp.float32) * jnp.exp(_log_slab(local[:, 2], -h / 2, h / 2, tau))  # (P,)
+  x_finger = jnp.exp(_log_slab(x, -b, d, tau)) * vz  # fingers and grasp space share it
+  x_palm = jnp.exp(_log_slab(x, -(b + f), -b, tau)) * vz
+  y_sides = jnp.exp(_log_slab(y, -(half + f), -half, tau)) + jnp.exp(_log_slab(y, half, half + f, tau))
+  y_palm = jnp.exp(_log_slab(y, -(half + f), half + f, tau))
+  y_inner = jnp.exp(_log_slab(y, -half, half, tau))
+  hi = jax.lax.Precision.HIGHEST
+  # (n_d, n_w) soft counts
+  n_collision = jnp.dot(x_finger, y_sides, precision=hi) + jnp.dot(x_palm, y_palm, precision=hi)
+  n_inner = jnp.dot(x_finger, y_inner, precision=hi)
+  if config.corridor_length > 0:
+    back = -(b + f)
+    lc, wc, hc = dims.corridor_length, dims.corridor_width, dims.corridor_height
+    in_c = (jnp.exp(_log_slab(x, back - lc, back, tau) + _log_slab(local[:, 1], -wc / 2, wc / 2, tau)
+                    + _log_slab(local[:, 2], -hc / 2, hc / 2, tau)) * valid.astype(jnp.float32))
+    n_collision = n_collision + in_c.sum(-1)[:, None]
+  log_f = (jax.nn.log_sigmoid((0.5 - n_collision) / count_tau)
+           + jax.nn.log_sigmoid((n_inner - config.n_min + 0.5) / count_tau)).reshape(-1)[jnp.asarray(flat)]
+  weights, feasibility = fas_lib.soft_select(log_f)
+  widths, deltas = (jnp.asarray(a) for a in fas_lib.search_order(config))
+  delta = jnp.sum(weights * deltas)
+  return fas_lib.SoftFASResult(
+    feasibility=feasibility, width=jnp.sum(weights * widths), delta=delta,
+    translation=point + delta * rotation[:, 0], weights=weights, config_feasibility=jnp.exp(log_f))
+
+
+def soft_fas_factored(depth, K, point, rotation, config: fas_lib.FASConfig,
+                      dims: fas_lib.GripperDims | None = None, tau: float = 1e-3,
+                      count_tau: float = 0.25) -> fas_lib.SoftFASResult:
+  """:func:`soft_fas_factored_candidate` vmapped over ``N`` candidates of one image, as
+  :func:`graspjax.fas.soft_fas` (depth ``(H, W)`` padded to the window; point ``(N, 3)``,
+  rotation ``(N, 3, 3)``)."""
+  depth = jnp.asarray(depth, jnp.float32)
+  ph, pw = max(0, config.window - depth.shape[0]), max(0, config.window - depth.shape[1])
+  if ph or pw:
+    depth = jnp.pad(depth, ((0, ph), (0, pw)))
+  return jax.vmap(lambda p, r: soft_fas_factored_candidate(depth, K, p, r, config, dims, tau, count_tau))(
+    point, rotation)
 
 
 # -------------------------------------------------------------------------- the loss
@@ -267,9 +357,11 @@ def image_terms(logits, depth, K, quality, dims: fas_lib.GripperDims, config: So
   cand = detector.decode(depth, K, scores, detector_config(config))
   gy, gx, cls = cand["cell"][:, 0], cand["cell"][:, 1], cand["cls"]
   padded = (max(depth.shape[0], s.fas.window), max(depth.shape[1], s.fas.window))  # soft_fas pads so
-  covered = jax.vmap(lambda p, r: fas_lib.window_origin(p, r, K, padded, s.fas)[2])(cand["point"], cand["rotation"])
+  covered = jax.vmap(lambda p, r: fas_lib.window_origin(p, r, K, padded, s.fas)[2])(
+    cand["point"], cand["rotation"])
   mask = cand["mask"] & covered
-  soft = fas_lib.soft_fas(depth, K, cand["point"], cand["rotation"], s.fas, dims, s.tau, s.count_tau)
+  search = fas_lib.soft_fas if s.kernel == "reference" or s.fas.occlusion_thickness > 0 else soft_fas_factored
+  soft = search(depth, K, cand["point"], cand["rotation"], s.fas, dims, s.tau, s.count_tau)
   out = logits[gy, gx, cls].astype(jnp.float32) / s.temperature
   weight = jax.nn.softmax(jnp.where(mask, out, -1e30)) * mask
   weight = weight / jnp.maximum(weight.sum(), 1e-30)
@@ -450,4 +542,5 @@ def restore_for_inference(workdir: str | os.PathLike, step: int | None = None) -
   """The run's AVN as :func:`graspjax.train.restore_for_inference` gives an ordinary run's
   (its config is the :class:`graspjax.train.TrainConfig` part)."""
   config, state = restore(workdir, step)
-  return train_lib.InferenceModel(base_config(config), {"params": state.params, "batch_stats": state.batch_stats})
+  variables = {"params": state.params, "batch_stats": state.batch_stats}
+  return train_lib.InferenceModel(base_config(config), variables)

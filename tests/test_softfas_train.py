@@ -206,3 +206,33 @@ def test_a_run_restores_and_reads_as_an_avn_run(tmp_path):
     assert np.array_equal(np.asarray(a), np.asarray(b))
   with pytest.raises(config_lib.ConfigError, match="learn_dims"):
     softfas_config("softfas.learn_dims=[finger]").validate()
+
+
+def test_factored_soft_fas_is_the_reference(fixture_batch):
+  """The training kernel against graspjax.fas.soft_fas (its slow twin): values and the
+  gradients w.r.t. the gripper dimensions, on every class of a grid of cells, with and
+  without a corridor."""
+  from graspjax import fas
+
+  depth, K = fixture_batch["depth"][0], fixture_batch["K"][0]
+  rot = geometry.class_rotations(4, 2)
+  cells = [(v, u) for v in range(3, 60, 7) for u in range(3, 60, 7)]
+  pts = [geometry.back_project(jnp.array([u, v], jnp.float32), depth[v, u], K) for v, u in cells]
+  point = jnp.repeat(jnp.stack(pts), 8, 0)
+  rotation = jnp.tile(rot, (len(cells), 1, 1))
+  for cfg in (fas.FASConfig(window=24, widths=(0.02, 0.05, 0.08), deltas=(-0.01, 0.0, 0.01)),
+              fas.FASConfig(window=24, deltas=(-0.01, 0.01), corridor_length=0.03)):
+    dims = fas.gripper_dims(cfg)
+    ref = jax.jit(lambda dm: fas.soft_fas(depth, K, point, rotation, cfg, dm, 3e-3, 0.5))  # noqa: B023
+    new = jax.jit(lambda dm: S.soft_fas_factored(depth, K, point, rotation, cfg, dm, 3e-3, 0.5))  # noqa: B023
+    a, b = ref(dims), new(dims)
+    assert float(a.feasibility.max()) > 0.9 and float(a.feasibility.min()) < 0.01  # a mix of verdicts
+    for name in ("feasibility", "width", "delta", "config_feasibility", "weights"):
+      np.testing.assert_allclose(np.asarray(getattr(b, name)), np.asarray(getattr(a, name)), rtol=2e-4,
+                                 atol=2e-5, err_msg=name)
+    ga = jax.grad(lambda dm: ref(dm).feasibility.sum())(dims)  # noqa: B023
+    gb = jax.grad(lambda dm: new(dm).feasibility.sum())(dims)  # noqa: B023
+    for name in fas.GripperDims._fields:
+      np.testing.assert_allclose(float(getattr(gb, name)), float(getattr(ga, name)), rtol=2e-3,
+                                 atol=1e-2, err_msg=name)
+
