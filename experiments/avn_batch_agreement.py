@@ -30,7 +30,8 @@ def main() -> None:
   model = inference.load_model(a.run)
   ds = GraspNetDataset(a.dataset, a.camera)
   wh = tuple(model.config.data.image_wh)
-  views = [frames_lib.network_frame(ds.rgb(a.scene, f), ds.depth(a.scene, f), ds.camK(a.scene), wh)
+  views = [frames_lib.network_frame(ds.rgb(a.scene, f), ds.depth(a.scene, f), ds.camK(a.scene), wh,
+                                   model.config.data.frame)
            for f in ds.frame_ids(a.scene)[: a.frames]]
   single = [np.asarray(model.predict_avh(*v)) for v in views]
   batch = {k: jnp.asarray(np.stack([v[i] for v in views])) for i, k in enumerate(("rgb", "depth", "K"))}

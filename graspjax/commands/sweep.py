@@ -18,7 +18,9 @@ def register(sub) -> None:
   p.add_argument("--workdir", default=None, help="output folder (default runs/sweeps/<study name>)")
   p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                  help="override on every trial: ExperimentConfig fields (source=gt), or "
-                 "train.K=V / tables.K=V / dump.K=V / evaluate.K=V for that stage's config")
+                 "train.K=V / tables.K=V / dump.K=V / evaluate.K=V for that stage's config; "
+                 "noise.K=V the test-depth noise model (noise.kind=iid|z2|correlated|holes) and "
+                 "noise_on=both|network|fas where it acts")
   p.add_argument("--stages", default=None, metavar="DIR",
                  help="stage store (default WORKDIR/stages); studies given the same store share "
                  "identical stages, e.g. one trained model between the main, noise and cross studies")

@@ -1,0 +1,108 @@
+"""Benchmark: the dump's fused AVN + detector call against the per-frame AVN path it replaced.
+
+  python experiments/benchmarks/dump.py RUN DATASET [--camera realsense] [--scene 100]
+      [--frames 8] [--batch 4] [--reps 3] [--out JSON]
+
+Both paths take the same prepared frames (read, checked, network view and searched view,
+:func:`graspjax.inference._load_views`) and the same per-frame keys, and time only what
+differs, interleaved (A, B, A, B, ...), compiled first:
+
+* A, what ``graspjax dump`` ran until session 4: the AVN once per frame
+  (``InferenceModel.predict_avh``, jitted alone), then one jitted detector call per batch;
+* B, what it runs now: :func:`graspjax.inference.avn_detect`, the AVN and the detector in
+  one jitted call per batch.
+
+Agreement: the grasps of every frame, A against B (allclose; the batched network can
+differ from the per-frame one by float rounding, experiments/avn_batch_agreement.py).
+Prints JSON: frames/s of each, the ratio, the agreement, the load, the device.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import time
+
+import numpy as np
+
+
+def main(argv=None) -> int:
+  import jax
+  import jax.numpy as jnp
+
+  from graspjax import detector, inference
+  from graspjax.data.graspnet import GraspNetDataset
+
+  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  ap.add_argument("run")
+  ap.add_argument("dataset")
+  ap.add_argument("--camera", default="realsense")
+  ap.add_argument("--scene", type=int, default=100)
+  ap.add_argument("--frames", type=int, default=8)
+  ap.add_argument("--batch", type=int, default=4)
+  ap.add_argument("--reps", type=int, default=3)
+  ap.add_argument("--out", default="")
+  a = ap.parse_args(argv)
+  model = inference.load_model(a.run)
+  config = inference.resolve_dump_config("avn", a.camera, model_config=model.config, batch_size=a.batch)
+  ds = GraspNetDataset(a.dataset, a.camera)
+  frame_ids = ds.frame_ids(a.scene)[: a.frames]
+  if len(frame_ids) % a.batch:
+    raise SystemExit(f"--frames {a.frames}: expected a multiple of --batch {a.batch}")
+  views = [inference._load_views(ds, a.scene, f, config)[:5] for f in frame_ids]
+  det = inference.search_config(config, views[0][4], views[0][3].shape)
+  keys = [jax.random.fold_in(jax.random.fold_in(jax.random.key(0), a.scene), f) for f in frame_ids]
+  batches = [(views[i:i + a.batch], jnp.stack(keys[i:i + a.batch])) for i in range(0, len(views), a.batch)]
+
+  def per_frame():  # A
+    out = []
+    for chunk, k in batches:
+      avh = jnp.stack([model.predict_avh(v[0], v[1], v[2]) for v in chunk])
+      g = detector.detect(jnp.asarray(np.stack([v[3] for v in chunk])), jnp.asarray(np.stack([v[4] for v in chunk])),
+                          avh, det, k)
+      out += detector.to_arrays(g)
+    return out
+
+  def fused():  # B
+    out = []
+    for chunk, k in batches:
+      stack = [jnp.asarray(np.stack([v[i] for v in chunk])) for i in range(5)]
+      out += detector.to_arrays(inference.avn_detect(model, *stack, k, det))
+    return out
+
+  ref, got = per_frame(), fused()  # compile both
+  times = {"A_per_frame_avn_then_detector": [], "B_fused_avn_detector": []}
+  uptime0 = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+  for _ in range(a.reps):
+    for name, fn in (("A_per_frame_avn_then_detector", per_frame), ("B_fused_avn_detector", fused)):
+      t = time.perf_counter()
+      fn()
+      times[name].append(time.perf_counter() - t)
+  med = {k: float(np.median(v)) for k, v in times.items()}
+  agree = [bool(r.shape == g.shape and np.allclose(r, g, rtol=1e-4, atol=1e-5)) for r, g in zip(ref, got)]
+  dev = jax.devices()[0]
+  rec = {"benchmark": "dump_fused_vs_per_frame", "device": f"{dev.platform}:{dev.device_kind}",
+         "host": platform.node(), "cpu_count": os.cpu_count(), "run": a.run, "camera": a.camera,
+         "scene": a.scene, "frames": len(frame_ids), "batch": a.batch,
+         "network_wh": list(config.image_wh), "search_hw": list(views[0][3].shape),
+         "frames_per_s": {k: round(len(frame_ids) / v, 2) for k, v in med.items()},
+         "ratio_B_over_A": round(med["A_per_frame_avn_then_detector"] / med["B_fused_avn_detector"], 2),
+         "runs_s": {k: [round(x, 3) for x in v] for k, v in times.items()},
+         "frames_agreeing": f"{sum(agree)}/{len(agree)}",
+         "uptime_at_start": uptime0,
+         "uptime_at_end": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()}
+  text = json.dumps(rec, indent=2)
+  print(text)
+  if a.out:
+    from graspjax.io import atomic_open
+
+    with atomic_open(a.out, "w") as f:
+      f.write(text + "\n")
+  return 0
+
+
+if __name__ == "__main__":
+  raise SystemExit(main())
