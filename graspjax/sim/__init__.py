@@ -13,6 +13,11 @@ Modules, in dependency order:
   ``.npz`` outputs and a summary (what ``graspjax simulate`` calls).
 * :mod:`graspjax.sim.agreement`: the metric's per-grasp verdicts against simulated
   success (confusion tables).
+* :mod:`graspjax.sim.success`: sim-success@k (the metric's k best scored grasps per
+  image) with a bootstrap interval, from ``simulate --top-k`` outputs.
+* :mod:`graspjax.sim.protocols`: the paper's single-object and clutter-clearing robot
+  protocols, closed loop (render -> detect -> execute -> settle; what
+  ``graspjax simulate-protocol`` calls).
 
 ``mujoco`` is imported inside functions, so importing this package is cheap.
 """
