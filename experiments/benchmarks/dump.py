@@ -10,7 +10,10 @@ differs, interleaved (A, B, A, B, ...), compiled first:
 * A, what ``graspjax dump`` ran until session 4: the AVN once per frame
   (``InferenceModel.predict_avh``, jitted alone), then one jitted detector call per batch;
 * B, what it runs now: :func:`graspjax.inference.avn_detect`, the AVN and the detector in
-  one jitted call per batch.
+  one jitted call per batch (the fused benchmark: frames already in memory);
+* C, the user path: the whole :func:`graspjax.inference.dump` of the same frames (reading
+  and decoding ahead in a thread, checks, views, B, writing the files), into a fresh folder
+  each time, compiled already. C / B is the share of the fused figure a user gets.
 
 Agreement: the grasps of every frame, A against B (allclose; the batched network can
 differ from the per-frame one by float rounding, experiments/avn_batch_agreement.py).
@@ -73,11 +76,23 @@ def main(argv=None) -> int:
       out += detector.to_arrays(inference.avn_detect(model, *stack, k, det))
     return out
 
+  import tempfile
+
+  dump_config = inference.resolve_dump_config("avn", a.camera, model_config=model.config, batch_size=a.batch,
+                                              frames=len(frame_ids), frame_stride=1)
+  tmp = tempfile.mkdtemp(prefix="dump_bench_")
+  runs = iter(range(10 ** 6))
+
+  def user_path():  # C
+    inference.dump(ds, [a.scene], f"{tmp}/{next(runs)}", dump_config, model=model, progress=False, log=None)
+
   ref, got = per_frame(), fused()  # compile both
-  times = {"A_per_frame_avn_then_detector": [], "B_fused_avn_detector": []}
+  user_path()
+  times = {"A_per_frame_avn_then_detector": [], "B_fused_avn_detector": [], "C_graspjax_dump": []}
   uptime0 = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
   for _ in range(a.reps):
-    for name, fn in (("A_per_frame_avn_then_detector", per_frame), ("B_fused_avn_detector", fused)):
+    for name, fn in (("A_per_frame_avn_then_detector", per_frame), ("B_fused_avn_detector", fused),
+                     ("C_graspjax_dump", user_path)):
       t = time.perf_counter()
       fn()
       times[name].append(time.perf_counter() - t)
@@ -90,6 +105,7 @@ def main(argv=None) -> int:
          "network_wh": list(config.image_wh), "search_hw": list(views[0][3].shape),
          "frames_per_s": {k: round(len(frame_ids) / v, 2) for k, v in med.items()},
          "ratio_B_over_A": round(med["A_per_frame_avn_then_detector"] / med["B_fused_avn_detector"], 2),
+         "user_path_share_of_fused_C_over_B": round(med["B_fused_avn_detector"] / med["C_graspjax_dump"], 2),
          "runs_s": {k: [round(x, 3) for x in v] for k, v in times.items()},
          "frames_agreeing": f"{sum(agree)}/{len(agree)}",
          "uptime_at_start": uptime0,
