@@ -1,4 +1,4 @@
-"""The paper's protocols in simulation (graspjax.sim.protocols): the closed loop's bookkeeping
+"""The paper's protocols in simulation (data_tools.sim_protocols): the closed loop's bookkeeping
 with scripted detectors on a one-box scene, the physics helpers, and whole runs on the test
 dataset's objects (random / GT-AVH sources) that must repeat exactly."""
 
@@ -14,7 +14,7 @@ pytest.importorskip("mujoco")
 from test_sim_cli import BOX, TOP_NARROW, make_box_dataset  # noqa: E402
 
 from graspjax import cli  # noqa: E402
-from graspjax.sim import protocols as P  # noqa: E402
+from data_tools import sim_protocols as P  # noqa: E402
 from graspjax.sim import scene as scene_lib  # noqa: E402
 
 

@@ -15,7 +15,7 @@ Modules, in dependency order:
   success (confusion tables).
 * :mod:`graspjax.sim.success`: sim-success@k (the metric's k best scored grasps per
   image) with a bootstrap interval, from ``simulate --top-k`` outputs.
-* :mod:`graspjax.sim.protocols`: the paper's single-object and clutter-clearing robot
+* ``data_tools.sim_protocols`` (beside the renderer it needs): the paper's single-object and clutter-clearing robot
   protocols, closed loop (render -> detect -> execute -> settle; what
   ``graspjax simulate-protocol`` calls).
 

@@ -37,6 +37,7 @@ from typing import Sequence
 
 import numpy as np
 
+from graspjax.sim.files import frame_path  # noqa: F401  (re-exported: graspjax.sim.run.frame_path)
 from graspjax.sim import attempt as attempt_lib
 from graspjax.sim import scene as scene_lib
 
@@ -167,11 +168,6 @@ def simulate_rows(scene, camera_to_world, rows, attempt_mask=None, progress=None
     if progress is not None:
       progress.update(1)
   return out
-
-
-def frame_path(out, scene: int, camera: str, frame: int) -> Path:
-  """``OUT/scene_XXXX/<camera>/NNNN.npz``."""
-  return Path(out) / f"scene_{int(scene):04d}" / camera / f"{int(frame):04d}.npz"
 
 
 def write_frame(path, result: FrameResult) -> Path:

@@ -67,7 +67,7 @@ def read_success_at_k(out, scenes: Sequence[int], frames: Sequence[int], camera:
   import json  # noqa: PLC0415
   from pathlib import Path  # noqa: PLC0415
 
-  from graspjax.sim.run import frame_path  # noqa: PLC0415
+  from graspjax.sim.files import frame_path  # noqa: PLC0415
 
   summary = Path(out) / "summary.json"
   if not summary.is_file():

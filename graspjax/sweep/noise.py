@@ -49,7 +49,7 @@ _KIND_FIELDS = {
 
 
 def _error(message: str) -> Exception:
-  from graspjax.sweep.schema import SweepError  # noqa: PLC0415  (schema imports this module)
+  from graspjax.sweep.errors import SweepError  # noqa: PLC0415
 
   return SweepError(message)
 

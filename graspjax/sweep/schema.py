@@ -25,14 +25,12 @@ import os
 from typing import Iterable, Literal
 
 from graspjax import config as config_lib
+from graspjax.sweep.errors import SweepError  # noqa: F401  (re-exported)
 from graspjax.sweep.noise import DepthNoise
 
 SPLITS = ("seen", "similar", "novel")
 METRICS = ("AP", "AP0.8", "AP0.4")
 
-
-class SweepError(RuntimeError):
-  """A study config is inconsistent or a stage failed."""
 
 
 @dataclasses.dataclass(frozen=True)
