@@ -99,3 +99,13 @@ def abstract_with_sharding(tree: Any, shardings: Any) -> Any:
   return jax.tree_util.tree_map(
     lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), tree, shardings
   )
+
+
+def restore_on_first_device(directory, abstract: Any, step: int | None = None) -> Any:
+  """Restore the ``step`` (None: latest) checkpoint of ``directory`` onto the first local
+  device, shaped like ``abstract`` (e.g. ``jax.eval_shape`` of the run's init function)."""
+  sharding = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+  shardings = jax.tree_util.tree_map(lambda _: sharding, abstract)
+  with Checkpointer(directory) as ckpt:
+    return ckpt.restore(step, abstract_with_sharding(abstract, shardings))
+

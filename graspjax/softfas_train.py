@@ -527,14 +527,11 @@ def load_run_config(workdir: str | os.PathLike) -> SoftFASTrainConfig:
 
 def restore(workdir: str | os.PathLike, step: int | None = None) -> tuple[SoftFASTrainConfig, SoftFASState]:
   """``(config, state)`` of a run's latest (or ``step``) checkpoint, on the first local device."""
-  from graspjax.checkpoint import Checkpointer, abstract_with_sharding  # noqa: PLC0415
+  from graspjax.checkpoint import restore_on_first_device  # noqa: PLC0415
 
   config = load_run_config(workdir)
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
-  sharding = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
-  shardings = jax.tree_util.tree_map(lambda _: sharding, abstract)
-  with Checkpointer(Path(workdir) / "checkpoints") as ckpt:
-    state = ckpt.restore(step, abstract_with_sharding(abstract, shardings))
+  state = restore_on_first_device(Path(workdir) / "checkpoints", abstract, step)
   return config, state
 
 

@@ -348,14 +348,11 @@ def train(config: PlanarConfig, workdir: str | os.PathLike, *, train_iterator=No
 def restore(workdir: str | os.PathLike, step: int | None = None) -> tuple[PlanarConfig, dict]:
   """``(config, {'params', 'batch_stats'})`` of a run's latest (or ``step``) checkpoint, on
   the first local device. Raises FileNotFoundError without config.json or checkpoint."""
-  from graspjax.checkpoint import Checkpointer, abstract_with_sharding
+  from graspjax.checkpoint import restore_on_first_device
 
   config = load_run_config(workdir)
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
-  sharding = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
-  shardings = jax.tree_util.tree_map(lambda _: sharding, abstract)
-  with Checkpointer(Path(workdir) / "checkpoints") as ckpt:
-    state = ckpt.restore(step, abstract_with_sharding(abstract, shardings))
+  state = restore_on_first_device(Path(workdir) / "checkpoints", abstract, step)
   return config, {"params": state.params, "batch_stats": state.batch_stats}
 
 
