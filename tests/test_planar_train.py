@@ -65,8 +65,9 @@ def fixed_batch(config, n_grasps=64, seed=0):
 @pytest.mark.parametrize("config", [GG, CHU], ids=["ggcnn", "chu"])
 def test_train_step_lowers_the_loss_on_a_fixed_batch(config):
   batch = fixed_batch(config)
-  rects = T.batch_rects(batch, config)
+  rects, dropped = T.batch_rects(batch, config)
   assert int(np.sum(rects.mask)) > 60  # most grasps are inside the cone and the image
+  assert not np.any(dropped)
   state = jax.jit(lambda k: T.init_state(k, config))(jax.random.key(0))
   step = jax.jit(lambda s, b, k: T.train_step(s, b, k, config))
   losses = []
@@ -132,3 +133,30 @@ def test_config_round_trip_and_overrides():
     T.validate(dataclasses.replace(GG, data=dataclasses.replace(GG.data, labels="host")))
   with pytest.raises(ValueError, match="multiples of 16"):
     T.validate(dataclasses.replace(CHU, data=dataclasses.replace(CHU.data, image_wh=(100, 64))))
+
+
+def test_training_rectangles_are_capped_without_changing_the_targets_that_fit():
+  """batch_rects keeps the first max_rects valid rectangles in table order: with room for
+  all of them the GG-CNN maps equal those of the uncapped table; with less room, the rows
+  that did not fit are counted and every kept one is a valid rectangle of the full set."""
+  batch = fixed_batch(GG, n_grasps=64)
+  batch["table_mask"] = batch["table_mask"] & (jnp.arange(64) % 3 != 0)[None]  # 42 valid rows
+  full = dataclasses.replace(GG, labels=dataclasses.replace(GG.labels, max_rects=64))
+  capped = dataclasses.replace(GG, labels=dataclasses.replace(GG.labels, max_rects=42))
+  tight = dataclasses.replace(GG, labels=dataclasses.replace(GG.labels, max_rects=8))
+  rects_full, dropped_full = T.batch_rects(batch, full)
+  n_valid = np.asarray(rects_full.mask).sum(axis=1)
+  assert rects_full.mask.shape == (2, 64) and not np.any(dropped_full)
+  assert np.all(n_valid <= 42) and np.all(n_valid > 8)
+  maps_full, _ = T.ggcnn_targets(batch, full)
+  maps_capped, dropped = T.ggcnn_targets(batch, capped)
+  assert not np.any(dropped)
+  for k in maps_full:
+    np.testing.assert_array_equal(np.asarray(maps_full[k]), np.asarray(maps_capped[k]), err_msg=k)
+  rects_tight, dropped_tight = T.batch_rects(batch, tight)
+  assert rects_tight.mask.shape == (2, 8)
+  np.testing.assert_array_equal(np.asarray(dropped_tight), np.maximum(n_valid - 8, 0))
+  for i in range(2):  # the kept rows are the first 8 valid rows, in order
+    first = np.flatnonzero(np.asarray(rects_full.mask[i]))[:8]
+    kept = np.asarray(rects_tight.mask[i])
+    np.testing.assert_array_equal(np.asarray(rects_tight.center[i])[kept], np.asarray(rects_full.center[i])[first])

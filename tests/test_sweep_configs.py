@@ -30,7 +30,10 @@ def test_study_config_expands(path, scale):
   plans = [S.plan_trial(t, REF) for t in trials]
   for t in trials:
     e = t.experiment
-    assert e.train_config.endswith(f"train_{scale}.py")
+    if e.source in ("pointnet", "ggcnn", "chu"):  # a comparator trains from its own config
+      assert e.train_config.endswith(f"train_{e.source}_{scale}.py")
+    else:
+      assert e.train_config.endswith(f"train_{scale}.py")
     assert set(e.splits) <= set(S.SPLITS)
     if scale == "graspnet":
       assert e.dataset_preset == ""            # the real dataset is never "built"
@@ -51,17 +54,20 @@ def test_study_config_expands(path, scale):
 def test_main_and_noise_studies_have_the_papers_shape():
   main = S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_main.py:small"))
   combos = {(dict(t.labels)["camera"], t.experiment.source) for t in main}
-  assert combos == {(c, s) for c in ("realsense", "kinect") for s in ("avn", "random", "gt")}
+  assert combos == {(c, s) for c in ("realsense", "kinect")
+                    for s in ("avn", "random", "gt", "pointnet", "ggcnn", "chu")}
   assert {t.experiment.seed for t in main} == {0, 1, 2}                 # every row with 3 seeds
   assert all(t.experiment.train_camera == t.experiment.test_camera for t in main)
   noise = S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_noise.py:small"))
   plans = [S.plan_trial(t, REF) for t in noise]
-  assert len({p.train.key for p in plans if p.train}) == 3 * 3   # one AVN per modality and seed
+  # one AVN per modality and seed, and one point-cloud network per seed
+  assert len({p.train.key for p in plans if p.train}) == 3 * 3 + 3
+  assert {t.experiment.source for t in noise} == {"avn", "random", "pointnet"}
   sigmas = {t.experiment.test_depth_noise for t in noise}
   assert 0.0 in sigmas and len(sigmas) >= 4
   cross = S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_cross.py:small"))
-  assert {(t.experiment.train_camera, t.experiment.test_camera) for t in cross} == {
-    (a, b) for a in ("realsense", "kinect") for b in ("realsense", "kinect")}
+  assert {(t.experiment.source, t.experiment.train_camera, t.experiment.test_camera) for t in cross} == {
+    (s, a, b) for s in ("avn", "pointnet") for a in ("realsense", "kinect") for b in ("realsense", "kinect")}
 
 
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)

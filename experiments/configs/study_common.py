@@ -82,6 +82,35 @@ def methods() -> tuple[AxisValue, ...]:
           AxisValue("GT-AVH(mu-ranked)+FAS", ("source=gt", "dump.labels.value=friction")))
 
 
+COMPARATORS = (("pointnet", "Fang et al. (point cloud)"), ("ggcnn", "GG-CNN"), ("chu", "Chu et al."))
+"""The paper's comparators (dump source, row label); each trains from
+``experiments/configs/train_<source>_<scale>.py``."""
+
+
+def comparator_overrides(source: str, scale: str) -> tuple[str, ...]:
+  """The overrides of a comparator row: its dump source and its train config at ``scale``."""
+  path = Path(__file__).with_name(f"train_{source}_{scale}.py")
+  if not path.is_file():
+    raise FileNotFoundError(f"{path} does not exist: no {source} config at scale {scale!r}")
+  return (f"source={source}", f"train_config=experiments/configs/{path.name}")
+
+
+def comparators(scale: str) -> tuple[AxisValue, ...]:
+  """The comparator rows whose train config exists at ``scale`` (``graspnet`` has the
+  point-cloud one only): Fang et al. as the baseline's test.py runs it (without and with
+  its model-free collision detector, one trained model), GG-CNN and Chu et al. (trained
+  from scratch on our rectangle labels, scored through graspnetAPI's rectangle rule)."""
+  rows = []
+  for source, label in COMPARATORS:
+    if not Path(__file__).with_name(f"train_{source}_{scale}.py").is_file():
+      continue
+    rows.append(AxisValue(label, comparator_overrides(source, scale)))
+    if source == "pointnet":
+      rows.append(AxisValue(f"{label} + collision detector", comparator_overrides(source, scale)
+                            + ("dump.decode.collision_detection=true",)))
+  return tuple(rows)
+
+
 SEEDS = (0, 1, 2)
 """Every trained row of the main, cross-domain, noise, loss and FAS-grid studies runs with
 these seeds (the same seeds seed the random candidates and tie breaks); tables average

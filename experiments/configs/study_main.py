@@ -1,7 +1,9 @@
-"""Main table (paper Table I): AVN(RGB)+FAS vs Random+FAS vs ground-truth AVHs + FAS, both cameras.
+"""Main table (paper Table I): AVN(RGB)+FAS vs the paper's comparators, Random+FAS and ground-truth AVHs + FAS, both cameras.
 
-AP / AP0.8 / AP0.4 on the seen / similar / novel test splits; each camera's AVN is trained
-and tested on that camera. Random and GT-AVH need no training. Scales: see study_common.py.
+AP / AP0.8 / AP0.4 on the seen / similar / novel test splits; each camera's model is trained
+and tested on that camera. Random and GT-AVH need no training; the comparators (Fang et al.,
+GG-CNN, Chu et al.) train from their own configs (study_common.comparators). Scales: see
+study_common.py.
 
   graspjax sweep experiments/configs/study_main.py:small
 """
@@ -19,10 +21,11 @@ _spec.loader.exec_module(common)
 def get_config(scale: str = "small") -> StudyConfig:
   return StudyConfig(
     name=f"main_{scale}",
-    description="AVN(RGB)+FAS against Random-orientation+FAS and ground-truth AVHs + FAS "
+    description="AVN(RGB)+FAS against the paper's comparators (Fang et al.'s point-cloud "
+    "network, GG-CNN, Chu et al.), Random-orientation+FAS and ground-truth AVHs + FAS "
     "(binary, and ranked by friction); AP in percent (GraspNet metric, our evaluator).",
     base=common.base(scale),
-    axes=(Axis("camera", common.camera_values("both")), Axis("method", common.methods()),
+    axes=(Axis("camera", common.camera_values("both")), Axis("method", common.methods() + common.comparators(scale)),
           common.seed_axis()),
     tables=(
       TableSpec("AP by camera and split", rows=("method",), cols=("camera", "split"),
@@ -31,7 +34,8 @@ def get_config(scale: str = "small") -> StudyConfig:
                 splits=("seen", "similar", "novel")),
     ),
     paper="Table I of the paper reports RGBD-Grasp (AVN on RGB + FAS) on GraspNet-1Billion "
-    "for both cameras, with AP falling from seen to similar to novel objects. The paper has "
+    "for both cameras, with AP falling from seen to similar to novel objects, above Fang et "
+    "al. (27.56 / 29.88 seen), Chu et al. (15.97 / 17.59) and GG-CNN (15.48 / 16.89). The paper has "
     "no Random+FAS or GT-AVH rows. Random+FAS is the floor; the GT-AVH rows give FAS the "
     "labelled orientations, unranked (binary) or ranked by friction. They are not AP upper "
     "bounds: AP also scores the order of the grasps.",

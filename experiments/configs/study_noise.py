@@ -1,8 +1,10 @@
-"""Depth-noise study: Gaussian noise on the test depth, RGB vs depth vs RGB-D AVN input.
+"""Depth-noise study: Gaussian noise on the test depth, RGB vs depth vs RGB-D AVN input, and Fang et al.
 
 One AVN per input modality (trained on clean data), tested with noise of several standard
 deviations added to every valid test depth pixel; FAS always uses the (noisy) depth. The
-paper compared RGBD-Grasp with Fang et al. under noise, not these inputs (see ``paper``).
+paper compared RGBD-Grasp with Fang et al. under noise, not these inputs (see ``paper``); the
+point-cloud network's trials (``pointnet__noise=S__seed=N``) make that comparison, its cloud
+built from the same noisy depth.
 
   graspjax sweep experiments/configs/study_noise.py:small
 """
@@ -19,6 +21,19 @@ _spec.loader.exec_module(common)
 SIGMAS = (0.0, 0.002, 0.005, 0.01, 0.02)  # metres
 
 
+POINT_CLOUD = "Fang et al. (point cloud)"
+
+
+def point_cloud_trials(scale: str) -> tuple[Trial, ...]:
+  """Fang et al.'s point-cloud network (the paper's noise comparator; its cloud comes from
+  the noisy depth) at every noise level and seed, where its config exists at ``scale``."""
+  rows = [v for v in common.comparators(scale) if v.label == POINT_CLOUD]
+  return tuple(Trial(f"pointnet__noise={s:g}__seed={seed}",
+                     rows[0].overrides + (f"test_depth_noise={s}", f"seed={seed}"),
+                     (("modality", POINT_CLOUD), ("noise", f"{s:g}"), ("seed", str(seed))))
+               for s in SIGMAS for seed in common.SEEDS) if rows else ()
+
+
 def get_config(scale: str = "small") -> StudyConfig:
   return StudyConfig(
     name=f"noise_{scale}",
@@ -32,7 +47,8 @@ def get_config(scale: str = "small") -> StudyConfig:
       common.seed_axis(),
     ),
     trials=tuple(Trial(f"random__noise={s:g}", ("source=random", f"test_depth_noise={s}"),
-                       (("modality", "random"), ("noise", f"{s:g}"))) for s in SIGMAS),
+                       (("modality", "random"), ("noise", f"{s:g}"))) for s in SIGMAS)
+    + point_cloud_trials(scale),
     tables=(TableSpec("AP (mean of splits) vs test-depth noise std [m]", rows=("modality",),
                       cols=("noise",), metrics=("AP",), splits=("mean",)),
             TableSpec("AP per split", rows=("modality", "noise"), cols=("split",),

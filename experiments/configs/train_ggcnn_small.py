@@ -2,7 +2,9 @@
 
 ``graspjax train --config experiments/configs/train_ggcnn_small.py --workdir runs/ggcnn_small``
 (``--set data.camera=kinect`` for the other camera). Trained from scratch: the paper's
-GG-CNN row used Cornell-pretrained weights, which are not available here.
+GG-CNN row used Cornell-pretrained weights, which are not available here. Budget: 1,000 steps
+of 8 frames (8,000 frames, two thirds of the AVN's 12,000: its target rasterising makes a
+step about 0.8 s on 2 CPU cores, about 14 min in all).
 """
 
 from graspjax.data.pipeline import PipelineConfig
@@ -23,7 +25,7 @@ def get_config(arg: str = "") -> GGCNNTrainConfig:
     data=PipelineConfig(dataset="data/synthetic_small", camera="realsense", split="train", batch_size=8,
                         image_wh=IMAGE_WH, num_workers=0),
     optim=OptimConfig(learning_rate=1e-3, schedule="cosine", warmup_steps=50, grad_clip_norm=1.0),
-    steps=3000,
+    steps=1000,
     log_every=20,
     eval_every=500,
     eval_split="test_seen",

@@ -5,8 +5,8 @@
 train_pointnet_tiny.py (2,048 points, 256 seeds, narrower MLPs; the repository: 20,000
 points, 1,024 seeds); targets, loss and decoding are the baseline's. No ground-truth
 segmentation or workspace crop (``--set targets.crop=gt_workspace`` is the baseline's
-ground-truth crop, for training only). Budget: sized for about 30 min on 2 CPU cores
-(measure and adjust ``steps``).
+ground-truth crop, for training only). Budget: 6,000 steps of 2 frames, the 12,000 frames
+the AVN of train_small.py sees (about 16 min on 2 CPU cores: 12.5 frames/s measured).
 """
 
 import importlib.util
@@ -38,10 +38,10 @@ def get_config(arg: str = "") -> PointNetTrainConfig:
                     workers=2),
     optim=OptimConfig(learning_rate=1e-3, schedule="cosine", warmup_steps=20, grad_clip_norm=10.0),
     decode=DecodeConfig(),
-    steps=1200,
+    steps=6000,
     log_every=20,
-    checkpoint_every=200,
+    checkpoint_every=1000,
     eval_split="test_seen",
     eval_frames=8,
-    eval_every=400,
+    eval_every=1000,
   )

@@ -194,12 +194,34 @@ class RectLabelConfig:
       more than ``visibility_tolerance`` (as ``graspjax.labels``; graspnetAPI converts
       every grasp it is given, which is ``visibility=False``).
     visibility_tolerance: metres.
+    max_rects: training keeps at most this many rectangles per image (the first ones in
+      table order, :func:`compact_rects`), so the training targets cost memory in
+      proportion to it rather than to the table's rows (tens of thousands on ``small``);
+      the rows that do not fit are counted (``rects_dropped`` in the training metrics).
   """
 
   friction_threshold: float = 0.4
   min_approach_z: float = MIN_APPROACH_Z
   visibility: bool = True
   visibility_tolerance: float = 0.02
+  max_rects: int = 1024
+
+
+def compact_rects(rects: Rects, size: int) -> tuple[Rects, jax.Array]:
+  """The first ``size`` valid rows of one image's ``rects`` (``N`` rows), in their order,
+  padded with invalid rows; and how many valid rows did not fit (jit-safe).
+
+  Order is kept, so rasterising rules that depend on it (GG-CNN's "last covering
+  rectangle wins") give the same maps whenever every valid row fits.
+  """
+  n = rects.mask.shape[-1]
+  count = jnp.sum(rects.mask.astype(jnp.int32))
+  if size >= n:
+    return rects, jnp.zeros((), jnp.int32)
+  idx = jnp.nonzero(rects.mask, size=size, fill_value=0)[0]
+  out = jax.tree_util.tree_map(lambda x: x[idx], rects)
+  out = dataclasses.replace(out, mask=out.mask & (jnp.arange(size) < count))
+  return out, jnp.maximum(count - size, 0)
 
 
 def table_rects(table, camera_pose: jax.Array, K: jax.Array, config: RectLabelConfig,

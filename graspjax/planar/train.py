@@ -43,7 +43,7 @@ from graspjax import train as avn_train
 from graspjax.data.pipeline import PipelineConfig
 from graspjax.io import atomic_write_text
 from graspjax.planar import chu, ggcnn
-from graspjax.planar.rectangles import RectLabelConfig, Rects, rect_grasps, table_rects
+from graspjax.planar.rectangles import RectLabelConfig, Rects, compact_rects, rect_grasps, table_rects
 from graspjax.train import NonFiniteLossError, OptimConfig, TrainState
 
 __all__ = ["GGCNNTrainConfig", "ChuTrainConfig", "train", "train_step", "make_predictor",
@@ -145,42 +145,52 @@ def init_state(rng: jax.Array, config: PlanarConfig) -> TrainState:
                     batch_stats=v["batch_stats"])
 
 
-def batch_rects(batch: dict, config: PlanarConfig) -> Rects:
-  """Ground-truth rectangles ``(B, M)`` of a pipeline batch (network pixels)."""
+def batch_rects(batch: dict, config: PlanarConfig) -> tuple[Rects, jax.Array]:
+  """Ground-truth rectangles ``(B, R)`` of a pipeline batch (network pixels), at most
+  ``R = config.labels.max_rects`` per image (:func:`compact_rects`), and ``(B,)`` how many
+  valid rectangles of each image did not fit."""
   table = labels_lib.GraspTable.from_batch(batch).without_orientations()
   depth = batch["depth"] if config.labels.visibility else None
-  fn = functools.partial(table_rects, config=config.labels)
+  size = int(config.labels.max_rects)
+
+  def one(t, p, k, d=None):
+    return compact_rects(table_rects(t, p, k, config.labels, depth=d), size)
+
   if depth is None:
-    return jax.vmap(lambda t, p, k: fn(t, p, k))(table, batch["camera_pose"], batch["K"])
-  return jax.vmap(lambda t, p, k, d: fn(t, p, k, depth=d))(table, batch["camera_pose"], batch["K"], depth)
+    return jax.vmap(one)(table, batch["camera_pose"], batch["K"])
+  return jax.vmap(one)(table, batch["camera_pose"], batch["K"], depth)
 
 
-def ggcnn_targets(batch: dict, config: GGCNNTrainConfig) -> dict:
-  rects = batch_rects(batch, config)
-  return jax.vmap(lambda r: ggcnn.rasterize_targets(r, image_hw(config), config.model))(rects)
+def ggcnn_targets(batch: dict, config: GGCNNTrainConfig) -> tuple[dict, jax.Array]:
+  rects, dropped = batch_rects(batch, config)
+  return jax.vmap(lambda r: ggcnn.rasterize_targets(r, image_hw(config), config.model))(rects), dropped
 
 
-def chu_targets(batch: dict, config: ChuTrainConfig, rng: jax.Array) -> dict:
-  rects = batch_rects(batch, config)
+def chu_targets(batch: dict, config: ChuTrainConfig, rng: jax.Array) -> tuple[dict, jax.Array]:
+  rects, dropped = batch_rects(batch, config)
   anchors = jnp.asarray(chu.make_anchors(image_hw(config), config.model))
   boxes, cls, valid = jax.vmap(lambda r: chu.rect_boxes(r, image_hw(config), config.model))(rects)
   keys = jax.random.split(rng, boxes.shape[0])
-  return jax.vmap(lambda b, c, v, k: chu.anchor_targets(anchors, b, c, v, config.model, k))(boxes, cls, valid, keys)
+  targets = jax.vmap(lambda b, c, v, k: chu.anchor_targets(anchors, b, c, v, config.model, k))(
+    boxes, cls, valid, keys)
+  return targets, dropped
 
 
 def model_loss(params, batch_stats, batch: dict, rng: jax.Array, config: PlanarConfig, train: bool):
   """``(loss, (metrics, new_batch_stats))`` of a batch for either model (pure)."""
   valid = batch.get("valid")
   if config.kind == "ggcnn":
-    targets = ggcnn_targets(batch, config)
+    targets, dropped = ggcnn_targets(batch, config)
     pred = ggcnn.apply({"params": params}, batch["depth"], config.model)
     total, parts = ggcnn.loss(pred, targets, valid)
     parts["positive_fraction"] = jnp.mean(targets["q"])
+    parts["rects_dropped"] = jnp.mean(dropped.astype(jnp.float32))
     return total, (parts, batch_stats)
-  targets = chu_targets(batch, config, rng)
+  targets, dropped = chu_targets(batch, config, rng)
   logits, deltas, new_stats = chu.apply({"params": params, "batch_stats": batch_stats}, batch["rgb"],
                                         batch["depth"], config.model, train)
   total, parts = chu.loss(logits, deltas, targets, config.model, valid)
+  parts["rects_dropped"] = jnp.mean(dropped.astype(jnp.float32))
   return total, (parts, new_stats)
 
 
