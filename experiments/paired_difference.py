@@ -7,6 +7,13 @@ values of one axis (``--axis``, default ``variant``); ``--pair A=B`` is repeatab
 
   python experiments/paired_difference.py runs/sweeps/frame_small --axis variant \\
     --pair "AVN(RGB)+FAS, whole / frame depth (after)=AVN(RGB)+FAS, crop / network depth (before)"
+
+Several workdirs pool their trials (rows of sweeps run from different code versions, on the
+same test frames); ``--where KEY=VALUE`` keeps the trials with that label (e.g. one noise
+level of the noise study):
+
+  python experiments/paired_difference.py runs/noise_avn runs/noise_pointnet --axis modality \\
+    --where noise=0.01 --pair "rgb=Fang et al. (point cloud)"
 """
 
 from __future__ import annotations
@@ -30,6 +37,18 @@ def load_trials(workdir: Path) -> list[dict]:
   return trials
 
 
+def select(trials: list[dict], where: list[str]) -> list[dict]:
+  """The trials whose labels match every ``KEY=VALUE`` of ``where``."""
+  for cond in where:
+    key, sep, value = cond.partition("=")
+    if not sep:
+      raise SystemExit(f"--where {cond!r}: expected KEY=VALUE")
+    trials = [t for t in trials if t["labels"].get(key) == value]
+  if not trials:
+    raise SystemExit(f"--where {where}: no trial matches")
+  return trials
+
+
 def groups(trials, axis: str, value: str, camera: str, metric: str):
   rows = [t for t in trials if t["labels"].get(axis) == value and t["labels"].get("camera") == camera]
   if not rows:
@@ -41,13 +60,15 @@ def groups(trials, axis: str, value: str, camera: str, metric: str):
 
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  ap.add_argument("workdir", type=Path)
+  ap.add_argument("workdir", type=Path, nargs="+", help="sweep workdir(s); their trials are pooled")
+  ap.add_argument("--where", action="append", default=[], metavar="KEY=VALUE",
+                  help="keep only trials with this label (repeatable)")
   ap.add_argument("--axis", default="variant")
   ap.add_argument("--pair", action="append", required=True, metavar="A=B")
   ap.add_argument("--metric", default="AP")
   args = ap.parse_args(argv)
-  trials = load_trials(args.workdir)
-  cameras = sorted({t["labels"].get("camera") for t in trials})
+  trials = select([t for w in args.workdir for t in load_trials(w)], args.where)
+  cameras = sorted({t["labels"].get("camera") for t in trials}, key=str)
   print(f"| camera | A | B | seeds (A; B) | mean {args.metric} A - B | 95% interval |")
   print("|---|---|---|---|---|---|")
   for pair in args.pair:

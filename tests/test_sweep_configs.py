@@ -24,6 +24,10 @@ def test_the_paper_studies_exist():
 @pytest.mark.parametrize("scale", ["tiny", "small", "graspnet"])
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
 def test_study_config_expands(path, scale):
+  if path.stem == "study_softfas" and scale == "graspnet":  # no graspnet soft-FAS config
+    with pytest.raises(ValueError, match="scale must be one of"):
+      S.load_study(f"{path}:{scale}")
+    return
   study = S.load_study(f"{path}:{scale}")
   trials = S.expand_trials(study)
   assert study.name.endswith(scale) and trials
@@ -32,6 +36,8 @@ def test_study_config_expands(path, scale):
     e = t.experiment
     if e.source in ("pointnet", "ggcnn", "chu"):  # a comparator trains from its own config
       assert e.train_config.endswith(f"train_{e.source}_{scale}.py")
+    elif path.stem == "study_softfas":  # fine-tunes through the soft-FAS trainer
+      assert e.train_config.split(":")[0].endswith(f"train_softfas_{scale}.py")
     else:
       assert e.train_config.endswith(f"train_{scale}.py")
     assert set(e.splits) <= set(S.SPLITS)
@@ -75,6 +81,8 @@ def test_study_overrides_resolve_into_the_stages_configs(path):
   """Every train./tables./dump./evaluate. override of every trial resolves into its stage's
   typed config (planning refuses unknown fields), with the trial's camera and seed."""
   for scale in ("small", "graspnet"):
+    if path.stem == "study_softfas" and scale == "graspnet":
+      continue
     for t in S.expand_trials(S.load_study(f"{path}:{scale}")):
       plan = S.plan_trial(t, REF)
       e = t.experiment
