@@ -16,7 +16,8 @@ scenes and frames. An evaluate summary must cover the same scenes and frames.
     --method 'AVN(RGB)+FAS' DUMP_AVN EVAL_AVN --method 'Random+FAS' DUMP_RANDOM EVAL_RANDOM ...
 
 or, for every row of a study run by `graspjax sweep` (its results.json names each trial's
-dump and evaluate stages; the frames are the ones its evaluations scored):
+dump and evaluate stages; the frames are the ones its evaluations scored; ``--study`` repeats
+for sweeps scored on the same frames):
 
   python experiments/sim_rank.py --dataset /work/data/small --camera realsense --split test \
     --study runs/main_small --top-k 10 --out runs/sim_rank_small
@@ -198,8 +199,9 @@ def main(argv=None) -> int:
   p.add_argument("--allow-partial-split", action="store_true")
   p.add_argument("--frames", type=int, default=0)
   p.add_argument("--frame-stride", type=int, default=1)
-  p.add_argument("--study", default="", help="a graspjax sweep output: every trial on --camera "
-                 "becomes a method (its dump and evaluate stages)")
+  p.add_argument("--study", action="append", default=[], help="a graspjax sweep output: every "
+                 "trial on --camera becomes a method (its dump and evaluate stages); repeatable "
+                 "(sweeps scored on the same frames)")
   p.add_argument("--method", nargs="+", action="append", default=[],
                  metavar="LABEL DUMP [AP]",
                  help="a method: its label, dump folder and optionally its AP (a number, or an "
@@ -227,7 +229,7 @@ def main(argv=None) -> int:
   if any(k < 1 or k > args.top_k for k in ks):
     raise SystemExit(f"--k {args.k}: each k must be in 1..--top-k ({args.top_k})")
   frictions = parse_floats(args.friction, "--friction")
-  methods = list(study_methods(args.study, args.camera)) if args.study else []
+  methods = [m for study in args.study for m in study_methods(study, args.camera)]
   if not methods and not args.method:
     raise SystemExit("give --method LABEL DUMP [AP] (repeat) or --study DIR")
   for m in args.method:
