@@ -58,6 +58,17 @@ def groups(trials, axis: str, value: str, camera: str, metric: str):
   return [[t["images"][s] for t in rows] for s in SPLITS], sorted(t["labels"].get("seed", "") for t in rows)
 
 
+def split_pair(pair: str, values: set) -> tuple[str, str]:
+  """``A=B`` split at the ``=`` that leaves two known row values (labels may hold '=')."""
+  cuts = [i for i, c in enumerate(pair) if c == "="]
+  for i in cuts:
+    if pair[:i] in values and pair[i + 1:] in values:
+      return pair[:i], pair[i + 1:]
+  if not cuts:
+    raise SystemExit(f"--pair {pair!r}: expected A=B")
+  raise SystemExit(f"--pair {pair!r}: no split gives two rows of the axis; rows: {sorted(map(str, values))}")
+
+
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   ap.add_argument("workdir", type=Path, nargs="+", help="sweep workdir(s); their trials are pooled")
@@ -72,9 +83,7 @@ def main(argv=None) -> int:
   print(f"| camera | A | B | seeds (A; B) | mean {args.metric} A - B | 95% interval |")
   print("|---|---|---|---|---|---|")
   for pair in args.pair:
-    a, sep, b = pair.partition("=")
-    if not sep:
-      raise SystemExit(f"--pair {pair!r}: expected A=B")
+    a, b = split_pair(pair, {t["labels"].get(args.axis) for t in trials})
     for cam in cameras:
       ga, sa = groups(trials, args.axis, a, cam, args.metric)
       gb, sb = groups(trials, args.axis, b, cam, args.metric)
