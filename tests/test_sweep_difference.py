@@ -31,3 +31,24 @@ def test_the_difference_of_a_cell_with_itself_is_zero_and_other_images_are_refus
   other = [[_table(rng.uniform(0, 40, (3, 4)), frames=(0, 8, 16, 24))]]
   with pytest.raises(ValueError, match="different images"):
     difference_interval(g, other)
+
+
+def test_the_paired_difference_script_splits_labels_holding_equals_and_filters_rows():
+  import importlib.util
+  from pathlib import Path
+
+  spec = importlib.util.spec_from_file_location(
+    "paired_difference", Path(__file__).resolve().parents[1] / "experiments" / "paired_difference.py")
+  script = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(script)
+  rows = {"paper grid, t = 4 cm", "paper grid, no occlusion", "x"}
+  assert script.split_pair("paper grid, t = 4 cm=paper grid, no occlusion", rows) == (
+    "paper grid, t = 4 cm", "paper grid, no occlusion")
+  with pytest.raises(SystemExit, match="no split gives two rows"):
+    script.split_pair("paper grid, t = 4 cm=y", rows)
+  with pytest.raises(SystemExit, match="expected A=B"):
+    script.split_pair("x", rows)
+  trials = [{"labels": {"noise": "0.01", "modality": "rgb"}}, {"labels": {"noise": "0", "modality": "rgb"}}]
+  assert script.select(trials, ["noise=0.01"]) == trials[:1]
+  with pytest.raises(SystemExit, match="no trial matches"):
+    script.select(trials, ["noise=0.5"])
