@@ -133,6 +133,8 @@ def test_config_round_trip_and_overrides():
     T.validate(dataclasses.replace(GG, data=dataclasses.replace(GG.data, labels="host")))
   with pytest.raises(ValueError, match="multiples of 16"):
     T.validate(dataclasses.replace(CHU, data=dataclasses.replace(CHU.data, image_wh=(100, 64))))
+  with pytest.raises(config_lib.ConfigError, match="labels.max_rects"):
+    T.validate(dataclasses.replace(GG, labels=dataclasses.replace(GG.labels, max_rects=0)))
 
 
 def test_training_rectangles_are_capped_without_changing_the_targets_that_fit():

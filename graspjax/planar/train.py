@@ -122,6 +122,8 @@ def validate(config: PlanarConfig) -> None:
     raise err(f"data.labels: planar training needs 'device' (grasp tables in the batch), got {config.data.labels!r}")
   if config.steps < 1 or config.log_every < 1 or config.checkpoint_every < 1:
     raise err("steps, log_every and checkpoint_every must be >= 1")
+  if config.labels.max_rects < 1:
+    raise err(f"labels.max_rects must be >= 1, got {config.labels.max_rects}")
   if config.kind == "chu":
     chu.feature_shape(image_hw(config))
 
