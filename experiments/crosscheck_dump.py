@@ -50,13 +50,12 @@ def main(argv=None) -> int:
     return 2
   frames = [int(f) for f in args.frames.split(",") if f.strip()]
   ds = GraspNetDataset(args.dataset, args.camera)
-  dumps = {}
-  for f in frames:
-    path = grasps_lib.dump_path(args.dump, args.scene, args.camera, f)
-    if not path.is_file():
-      print(f"{path}: missing (dump the frame first)", file=sys.stderr)
-      return 2
-    dumps[f] = np.asarray(np.load(path), np.float32).reshape(-1, 17)
+  try:  # read_dump: clear errors, and an empty frame's placeholder row read as no grasps
+    dumps = {f: grasps_lib.read_dump(grasps_lib.dump_path(args.dump, args.scene, args.camera, f))
+             for f in frames}
+  except grasps_lib.GraspArrayError as e:
+    print(f"{e} (dump the frame first)", file=sys.stderr)
+    return 2
   t0 = time.perf_counter()
   ours = ev.evaluate_scene(ds, None, args.scene, frames, grasps_by_frame=dumps)
   t_ours = time.perf_counter() - t0

@@ -95,6 +95,12 @@ def comparator_overrides(source: str, scale: str) -> tuple[str, ...]:
   return (f"source={source}", f"train_config=experiments/configs/{path.name}")
 
 
+def comparator_row(source: str, scale: str) -> AxisValue | None:
+  """The plain row of one comparator at ``scale`` (None when it has no config there)."""
+  label = dict(COMPARATORS)[source]
+  return next((v for v in comparators(scale) if v.label == label), None)
+
+
 def comparators(scale: str) -> tuple[AxisValue, ...]:
   """The comparator rows whose train config exists at ``scale`` (``graspnet`` has the
   point-cloud one only): Fang et al. as the baseline's test.py runs it (without and with

@@ -17,7 +17,8 @@ def methods(scale: str) -> tuple[AxisValue, ...]:
   """AVN(RGB)+FAS (the main table's row) and, where its config exists at ``scale``, Fang et
   al.'s point-cloud network (the paper's cross-domain comparator)."""
   rows = [AxisValue("AVN(RGB)+FAS", ("source=avn",) + common.train_set("modality", "rgb"))]
-  rows += [v for v in common.comparators(scale) if v.label == "Fang et al. (point cloud)"]
+  point_cloud = common.comparator_row("pointnet", scale)
+  rows += [point_cloud] if point_cloud is not None else []
   return tuple(rows)
 
 

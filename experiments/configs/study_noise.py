@@ -21,17 +21,16 @@ _spec.loader.exec_module(common)
 SIGMAS = (0.0, 0.002, 0.005, 0.01, 0.02)  # metres
 
 
-POINT_CLOUD = "Fang et al. (point cloud)"
-
-
 def point_cloud_trials(scale: str) -> tuple[Trial, ...]:
   """Fang et al.'s point-cloud network (the paper's noise comparator; its cloud comes from
   the noisy depth) at every noise level and seed, where its config exists at ``scale``."""
-  rows = [v for v in common.comparators(scale) if v.label == POINT_CLOUD]
+  row = common.comparator_row("pointnet", scale)
+  if row is None:
+    return ()
   return tuple(Trial(f"pointnet__noise={s:g}__seed={seed}",
-                     rows[0].overrides + (f"test_depth_noise={s}", f"seed={seed}"),
-                     (("modality", POINT_CLOUD), ("noise", f"{s:g}"), ("seed", str(seed))))
-               for s in SIGMAS for seed in common.SEEDS) if rows else ()
+                     row.overrides + (f"test_depth_noise={s}", f"seed={seed}"),
+                     (("modality", row.label), ("noise", f"{s:g}"), ("seed", str(seed))))
+               for s in SIGMAS for seed in common.SEEDS)
 
 
 def get_config(scale: str = "small") -> StudyConfig:
