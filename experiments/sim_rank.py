@@ -22,13 +22,16 @@ for sweeps scored on the same frames):
   python experiments/sim_rank.py --dataset /work/data/small --camera realsense --split test \
     --study runs/main_small --top-k 10 --out runs/sim_rank_small
 
-Simulations already in OUT (same settings, scenes and frames) are reused, so a rerun
-with one more --method simulates only that one.
+``--where LABEL=VALUE`` (repeatable) keeps only the study trials with that label, e.g.
+``--where seed=0``. Each method's simulations live in OUT under a folder named by a digest
+of its dump folder's path; those already there (same dump, settings, scenes and frames)
+are reused, so a rerun with one more --method or --study simulates only what is new.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import sys
@@ -73,9 +76,10 @@ def read_ap(source: str, scenes, frames) -> dict:
           "source": str(path)}
 
 
-def study_methods(study, camera: str) -> list[tuple[str, Path, str]]:
+def study_methods(study, camera: str, where=()) -> list[tuple[str, Path, str]]:
   """``(label, dump folder, evaluate summary)`` of each trial of a sweep's results.json on
-  ``camera`` (label: the trial's other labels, e.g. its method)."""
+  ``camera`` (label: the trial's other labels, e.g. its method) whose labels match every
+  ``(label, value)`` of ``where``."""
   study = Path(study)
   path = study / "results.json"
   if not path.is_file():
@@ -84,6 +88,8 @@ def study_methods(study, camera: str) -> list[tuple[str, Path, str]]:
   for t in json.loads(path.read_text())["trials"]:
     labels = dict(t.get("labels", {}))
     if labels.pop("camera", camera) != camera:
+      continue
+    if any(str(t.get("labels", {}).get(k)) != v for k, v in where):
       continue
     stages = t.get("stages", [])
     dump = [x for x in stages if x.startswith("dump-")]
@@ -95,7 +101,8 @@ def study_methods(study, camera: str) -> list[tuple[str, Path, str]]:
     out.append((label, study / "stages" / dump[0] / "dump",
                 str(study / "stages" / ev[0] / "out" / "summary.json")))
   if not out:
-    raise SystemExit(f"{path}: no trials on camera {camera}")
+    raise SystemExit(f"{path}: no trials on camera {camera}"
+                     + (f" with {', '.join(f'{k}={v}' for k, v in where)}" if where else ""))
   return out
 
 
@@ -140,6 +147,12 @@ def simulated(dataset, dump, scenes, frames, friction, top_k, out, engine, overr
       return old
   return sim_run.simulate(dataset, dump, scenes, frames, cfg, top_k, out, progress=False,
                           engine=engine)
+
+
+def method_slug(dump) -> str:
+  """The OUT sub-folder of a method's simulations: a digest of its dump folder's absolute
+  path, so reuse follows the dump, not the method's position on the command line."""
+  return "m" + hashlib.sha1(str(Path(dump).resolve()).encode()).hexdigest()[:12]
 
 
 def correlation(x, y) -> tuple[float | None, float | None]:
@@ -202,6 +215,9 @@ def main(argv=None) -> int:
   p.add_argument("--study", action="append", default=[], help="a graspjax sweep output: every "
                  "trial on --camera becomes a method (its dump and evaluate stages); repeatable "
                  "(sweeps scored on the same frames)")
+  p.add_argument("--where", action="append", default=[], metavar="LABEL=VALUE",
+                 help="keep only the --study trials with this label value, e.g. seed=0 "
+                 "(repeatable)")
   p.add_argument("--method", nargs="+", action="append", default=[],
                  metavar="LABEL DUMP [AP]",
                  help="a method: its label, dump folder and optionally its AP (a number, or an "
@@ -229,7 +245,13 @@ def main(argv=None) -> int:
   if any(k < 1 or k > args.top_k for k in ks):
     raise SystemExit(f"--k {args.k}: each k must be in 1..--top-k ({args.top_k})")
   frictions = parse_floats(args.friction, "--friction")
-  methods = [m for study in args.study for m in study_methods(study, args.camera)]
+  where = []
+  for w in args.where:
+    key, sep, value = w.partition("=")
+    if not sep or not key:
+      raise SystemExit(f"--where {w}: expected LABEL=VALUE")
+    where.append((key, value))
+  methods = [m for study in args.study for m in study_methods(study, args.camera, where)]
   if not methods and not args.method:
     raise SystemExit("give --method LABEL DUMP [AP] (repeat) or --study DIR")
   for m in args.method:
@@ -253,8 +275,8 @@ def main(argv=None) -> int:
             "scenes": scenes, "frames": frames, "images": len(scenes) * len(frames),
             "top_k": args.top_k, "k": ks, "frictions": frictions, "methods": [],
             "attempts": 0, "sim_seconds": 0.0}
-  for i, (label, dump, ap_source) in enumerate(methods):
-    slug = f"m{i}"
+  for label, dump, ap_source in methods:
+    slug = method_slug(dump)
     print(f"[{label}] {dump}", flush=True)
     ap = (read_ap(ap_source, scenes, frames) if ap_source is not None
           else compute_ap(ds, dump, scenes, frames, out / slug / "eval"))

@@ -340,10 +340,16 @@ def test_sim_rank_script_reports_sim_success_beside_ap_and_the_rank_correlation(
     assert corr[k]["kendall"] == pytest.approx(stats.kendalltau([3, 2, 1], ys).statistic)
   text = (out / "sim_rank.md").read_text()
   assert "| A | 3.0 | n/a | n/a | 100.0 [100.0, 100.0] | 50.0 [50.0, 50.0] |" in text
-  # a rerun reuses the simulations it finds
-  mtime = (out / "m0" / "sim_mu0.4" / "summary.json").stat().st_mtime_ns
-  assert sim_rank.main(common) == 0
-  assert (out / "m0" / "sim_mu0.4" / "summary.json").stat().st_mtime_ns == mtime
+  # a rerun reuses the simulations it finds, by dump: in another order too
+  summary = out / sim_rank.method_slug(tmp / "A") / "sim_mu0.4" / "summary.json"
+  mtime = summary.stat().st_mtime_ns
+  reordered = [a for label in "CBA" for a in args[4 * "ABC".index(label):4 * "ABC".index(label) + 4]]
+  assert sim_rank.main(common[:-len(args)] + reordered) == 0
+  assert summary.stat().st_mtime_ns == mtime
+  report = json.loads((out / "sim_rank.json").read_text())
+  assert [m["label"] for m in report["methods"]] == ["C", "B", "A"]
+  assert {m["label"]: m["sim"]["0.4"]["1"]["success_at_k"] for m in report["methods"]} == {
+    "A": 100.0, "B": 0.0, "C": 0.0}
 
 
 def test_sim_rank_reads_a_studys_trials(tmp_path):
@@ -367,6 +373,10 @@ def test_sim_rank_reads_a_studys_trials(tmp_path):
                   str(tmp_path / "stages" / "evaluate-4" / "out" / "summary.json")),
                  ("Random+FAS, 1", tmp_path / "stages" / "dump-7" / "dump",
                   str(tmp_path / "stages" / "evaluate-8" / "out" / "summary.json"))]
+  got = sim_rank.study_methods(tmp_path, "kinect", where=[("seed", "1")])
+  assert [g[0] for g in got] == ["Random+FAS, 1"]
+  with pytest.raises(SystemExit, match="no trials on camera kinect with seed=2"):
+    sim_rank.study_methods(tmp_path, "kinect", where=[("seed", "2")])
   trials[0]["stages"].append("dump-9")
   (tmp_path / "results.json").write_text(json.dumps({"study": "s", "trials": trials}))
   with pytest.raises(SystemExit, match="expected one dump and one evaluate"):
