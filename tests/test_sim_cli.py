@@ -350,6 +350,16 @@ def test_sim_rank_script_reports_sim_success_beside_ap_and_the_rank_correlation(
   assert [m["label"] for m in report["methods"]] == ["C", "B", "A"]
   assert {m["label"]: m["sim"]["0.4"]["1"]["success_at_k"] for m in report["methods"]} == {
     "A": 100.0, "B": 0.0, "C": 0.0}
+  # experiments/sim_agreement.py crosses every attempted grasp with the metric's verdict
+  spec = importlib.util.spec_from_file_location(
+    "sim_agreement", Path(__file__).resolve().parents[1] / "experiments" / "sim_agreement.py")
+  sim_agreement = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(sim_agreement)
+  assert sim_agreement.main(["--dataset", str(root), "--sim-rank", str(out),
+                             "--out", str(tmp / "agree")]) == 0
+  got = json.loads((tmp / "agree" / "sim_agreement.json").read_text())
+  assert {m["label"]: m["n"] for m in got["methods"]} == {"C": 2, "B": 4, "A": 4}
+  assert "| A | 4 |" in (tmp / "agree" / "sim_agreement.md").read_text()
 
 
 def test_sim_rank_reads_a_studys_trials(tmp_path):
@@ -381,3 +391,34 @@ def test_sim_rank_reads_a_studys_trials(tmp_path):
   (tmp_path / "results.json").write_text(json.dumps({"study": "s", "trials": trials}))
   with pytest.raises(SystemExit, match="expected one dump and one evaluate"):
     sim_rank.study_methods(tmp_path, "kinect")
+
+
+def test_dump_agreement_crosses_a_simulated_dump_with_the_metric(box_setup):
+  """The box dump (a narrow-side grasp, one in mid-air, one through the box) simulated on
+  both frames: dump_agreement pairs each attempted row's simulated outcome with the
+  metric's verdict on that row (checked against metric_verdicts called frame by frame).
+  A dump that no longer matches the simulation is refused."""
+  from graspjax.data.graspnet import GraspNetDataset
+  from graspjax.sim import agreement
+
+  root, dump, tmp, to_world = box_setup
+  assert simulate(root, dump, tmp / "out", "--scenes", "0") == 0
+  ds = GraspNetDataset(root, "kinect")
+  res = agreement.dump_agreement(ds, dump, tmp / "out", [0], [0, 1], 0.4)
+  assert res["n"] == 6
+  by_sim = {r: sum(row[r] for row in res["table"].values()) for r in ("ok", "collision", "empty")}
+  assert by_sim == {"ok": 2, "collision": 2, "empty": 2}
+  want = []
+  for f in (0, 1):
+    rows = grasps_lib.read_dump(grasps_lib.dump_path(dump, 0, "kinect", f))
+    cls = agreement.metric_verdicts(ds, 0, f, rows).classes(0.4)
+    want += [(c, r) for c, r in zip(cls, EXPECTED)]
+  for c in agreement.METRIC_CLASSES:
+    for r in ("ok", "collision", "empty"):
+      assert res["table"][c][r] == want.count((c, r)), (c, r)
+  rows = grasps_lib.read_dump(grasps_lib.dump_path(dump, 0, "kinect", 1))
+  grasps_lib.write_dump(grasps_lib.dump_path(dump, 0, "kinect", 1), rows[:2])
+  with pytest.raises(ValueError, match="3 simulated rows, but the dump file has 2"):
+    agreement.dump_agreement(ds, dump, tmp / "out", [0], [0, 1], 0.4)
+  with pytest.raises(FileNotFoundError, match="no simulated frame"):
+    agreement.dump_agreement(ds, dump, tmp / "missing", [0], [0], 0.4)

@@ -189,3 +189,45 @@ def label_agreement(dataset, scenes, frames, cfg=None, per_frame: int = 200, see
   out = merge(parts)
   out.update(seconds=sim_seconds, attempts=attempts)
   return out
+
+
+def dump_agreement(dataset, dump, sim_out, scenes, frames, friction: float) -> dict:
+  """Agreement on a method's own grasps: every dump row a ``graspjax simulate`` run in
+  ``sim_out`` attempted (its ``attempted`` mask; with ``--top-k`` the metric's top
+  grasps), crossed with the metric's verdicts on the same rows.
+
+  Args:
+    dataset: GraspNetDataset (its camera is the dump's); dump: the dump folder.
+    sim_out: the simulate output folder (``OUT/scene_XXXX/<camera>/NNNN.npz``).
+    scenes, frames: the images to read; each must have a dump file and a simulated frame.
+    friction: the friction the simulation ran at (the metric's threshold).
+
+  Returns: :func:`merge` of the per-frame :func:`confusion` results (frames with no
+  attempted row are skipped; ``n`` 0 when none was attempted anywhere).
+
+  Raises: FileNotFoundError naming a missing simulated frame; ValueError when a simulated
+  frame's rows do not match its dump file's.
+  """
+  from graspjax.sim import run as run_lib  # noqa: PLC0415
+
+  parts = []
+  for s in scenes:
+    for f in frames:
+      rows = run_lib.read_frame_grasps(dump, s, dataset.camera, f)
+      path = run_lib.frame_path(sim_out, s, dataset.camera, f)
+      if not path.is_file():
+        raise FileNotFoundError(f"{path}: no simulated frame (run graspjax simulate on {dump} "
+                                f"for scene {s}, frame {f})")
+      with np.load(path) as z:
+        success, reason, attempted = z["success"], z["reason"], z["attempted"].astype(bool)
+      if len(attempted) != len(rows):
+        raise ValueError(f"{path}: {len(attempted)} simulated rows, but the dump file has "
+                         f"{len(rows)} (a simulation of another dump?)")
+      if not attempted.any():
+        continue
+      verdicts = metric_verdicts(dataset, s, f, rows[attempted])
+      parts.append(confusion(verdicts, success[attempted], reason[attempted], friction))
+  if not parts:
+    return {"n": 0, "friction": float(friction), "table": {}, "binary": {}, "agreement": None,
+            "precision": None, "recall": None}
+  return merge(parts)
