@@ -25,7 +25,10 @@ the table's workspace (``|x|, |y| > workspace`` or below the table top) are remo
 ``lost`` and do not count as lifted.
 
 Detector sources: ``avn`` (a trained AVN, :func:`graspjax.inference.load_model`),
-``random`` (random orientations + FAS), and ``gt``: the ground-truth AVH of the
+``random`` (random orientations + FAS), a comparator of :data:`graspjax.models.PREDICTORS`
+(``pointnet``, ``ggcnn``, ``chu``: its trained workdir, its own decoding; ``--set
+detector.KEY=VALUE`` goes to its config, e.g. Fang et al.'s collision detector), and
+``gt``: the ground-truth AVH of the
 current poses, rasterised (:func:`graspjax.labels.rasterize_avh`) from each object's
 grasp labels (``grasp_label/XXX_labels.npz``, ``0 < mu <= friction_threshold``, no
 self-collision) moved to where the object lies now. Scene-collision labels do not
@@ -315,29 +318,35 @@ class Detector:
   cam_to_world, seed) -> (N, 17)`` camera-frame grasps, best first.
 
   Args:
-    source: ``avn`` | ``gt`` | ``random``.
+    source: ``avn`` | ``gt`` | ``random`` | a comparator (:data:`COMPARATORS`).
     dataset: the GraspNetDataset (``gt``: its grasp labels).
     camera: the dataset camera.
-    checkpoint: ``avn``: the training workdir.
-    overrides: ``KEY=VALUE`` detector overrides (as ``graspjax dump --set``).
+    checkpoint: ``avn`` or a comparator: the training workdir.
+    overrides: ``KEY=VALUE`` detector overrides (as ``graspjax dump --set``; a
+      comparator's go to its own config).
     image_wh: network size of ``gt`` / ``random`` (``avn`` takes its model's).
   """
 
   def __init__(self, source: str, dataset, camera: str, checkpoint=None, overrides=(),
                image_wh=(384, 288)):
-    from graspjax import inference  # noqa: PLC0415
+    from graspjax import inference, models  # noqa: PLC0415
 
-    if source not in ("avn", "gt", "random"):
-      raise ProtocolError(f"source: expected avn | gt | random, got {source!r}")
+    sources = ("avn", "gt", "random", *sorted(models.PREDICTORS))
+    if source not in sources:
+      raise ProtocolError(f"source: expected one of {' | '.join(sources)}, got {source!r}")
     self.source = source
     self.model = None
-    if source == "avn":
+    self.predict = None
+    if source == "avn" or source in models.PREDICTORS:
       if not checkpoint:
-        raise ProtocolError("source avn needs --checkpoint (a training workdir)")
+        raise ProtocolError(f"source {source} needs --checkpoint (a training workdir)")
+    if source == "avn":
       self.model = inference.load_model(checkpoint)
     self.config = inference.resolve_dump_config(
       source, camera, overrides, model_config=self.model.config if self.model else None,
       image_wh=tuple(image_wh))
+    if source in models.PREDICTORS:  # loaded once, not per attempt
+      self.predict = models.predictor(source, checkpoint, self.config.predictor_set)
     if source == "gt":
       self.model = _GroundTruthModel(dataset, self.config)
 
@@ -346,8 +355,11 @@ class Detector:
 
     if self.source == "gt":
       self.model.set_state(model_ids, poses, cam_to_world)
-    config = dataclasses.replace(self.config, seed=int(seed))
-    rows = inference.predict_frame(rgb, depth, K, config, model=self.model)
+    if self.predict is not None:
+      rows = self.predict(rgb, depth, np.asarray(K, np.float64))
+    else:
+      config = dataclasses.replace(self.config, seed=int(seed))
+      rows = inference.predict_frame(rgb, depth, K, config, model=self.model)
     rows = np.asarray(rows, np.float32).reshape(-1, 17)
     return rows[np.argsort(-rows[:, 0], kind="stable")]
 

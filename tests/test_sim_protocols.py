@@ -165,13 +165,41 @@ def test_bad_settings_and_sources_are_refused(box_episode):
     P.ProtocolConfig(settle_time=0.0)
   with pytest.raises(ValueError, match="ProtocolConfig.min_height: expected >= 0"):
     P.ProtocolConfig(min_height=-0.01)
-  with pytest.raises(P.ProtocolError, match="expected avn | gt | random"):
+  with pytest.raises(P.ProtocolError, match=r"expected one of avn \| gt \| random \| chu \| ggcnn \| pointnet"):
+    P.Detector("fang", box_episode.dataset, "kinect")
+  with pytest.raises(P.ProtocolError, match="source pointnet needs --checkpoint"):
     P.Detector("pointnet", box_episode.dataset, "kinect")
   with pytest.raises(P.ProtocolError, match="source avn needs --checkpoint"):
     P.Detector("avn", box_episode.dataset, "kinect")
   (box_episode.dataset.root / "models" / "000" / "nontextured.ply").unlink()
   with pytest.raises(P.ProtocolError, match="nontextured.ply: file does not exist"):
     P.load_asset(box_episode.dataset, 0, scene_lib.SimConfig())
+
+
+def test_a_comparator_detector_loads_once_and_returns_its_grasps_best_first(box_episode,
+                                                                          monkeypatch):
+  """A comparator source (here ggcnn, its predictor faked) is built once, with the
+  checkpoint and its own overrides, and each call returns its grasps sorted by score."""
+  from graspjax import models
+
+  calls = []
+
+  def fake_predictor(source, workdir, overrides):
+    calls.append((source, workdir, tuple(overrides)))
+
+    def predict(rgb, depth, K):
+      rows = np.zeros((3, 17), np.float32)
+      rows[:, 0] = [0.2, 0.9, 0.5]
+      return rows
+    return predict
+
+  monkeypatch.setattr(models, "predictor", fake_predictor)
+  det = P.Detector("ggcnn", box_episode.dataset, "kinect", "RUN", ["decode.top_n=5"])
+  rgb, depth, K = np.zeros((90, 160, 3), np.uint8), np.ones((90, 160), np.float32), np.eye(3)
+  for _ in range(2):
+    rows = det(rgb, depth, K, [0], np.eye(4)[None], np.eye(4), seed=0)
+    assert rows.shape == (3, 17) and rows[:, 0].tolist() == pytest.approx([0.9, 0.5, 0.2])
+  assert calls == [("ggcnn", "RUN", ("decode.top_n=5",))]
 
 
 def _strip(result):

@@ -15,8 +15,9 @@ def register(sub) -> None:
   p = sub.add_parser(
     "simulate-protocol", help="the paper's single-object / clutter-clearing trials in MuJoCo",
     description="Closed-loop trials: render the tabletop with the benchmark's renderer and sensor "
-    "model, detect grasps (AVN, GT-AVH or random orientations + FAS), execute the best one in "
-    "MuJoCo, settle, repeat. single: --objects models (round robin over seen/similar/novel) "
+    "model, detect grasps (AVN, GT-AVH or random orientations + FAS, or a comparator), execute "
+    "the best one in MuJoCo, settle, repeat. single: --objects models (round robin over "
+    "seen/similar/novel) "
     "dropped at random poses, --attempts each; clutter: clear each scene until the table is "
     "empty, --consecutive-failures attempts in a row fail, or the attempt limit. Writes "
     "OUT/protocol.json (every attempt) and OUT/protocol.md.")
@@ -25,8 +26,8 @@ def register(sub) -> None:
   p.add_argument("--camera", required=True, choices=("kinect", "realsense"))
   _common.add_scene_args(p, "clutter: the scenes to clear; single: the first scene's recorded "
                          "cameras are the views")
-  p.add_argument("--source", required=True, choices=("avn", "gt", "random"))
-  p.add_argument("--checkpoint", default="", help="training workdir (source avn)")
+  p.add_argument("--source", required=True, choices=("avn", "gt", "random", "pointnet", "ggcnn", "chu"))
+  p.add_argument("--checkpoint", default="", help="training workdir (avn or a comparator)")
   p.add_argument("--image-wh", default="384,288", help="network input W,H (sources gt / random)")
   p.add_argument("--model-ids", default="", help="single: these models (default: --objects of "
                  "them, round robin over the splits)")
