@@ -76,11 +76,13 @@ def read_ap(source: str, scenes, frames) -> dict:
           "source": str(path)}
 
 
-def study_methods(study, camera: str, where=()) -> list[tuple[str, Path, str]]:
+def study_methods(study, camera: str, where=(), stages=None) -> list[tuple[str, Path, str]]:
   """``(label, dump folder, evaluate summary)`` of each trial of a sweep's results.json on
   ``camera`` (label: the trial's other labels, e.g. its method) whose labels match every
-  ``(label, value)`` of ``where``."""
+  ``(label, value)`` of ``where``; the stages are read from ``stages`` (default
+  STUDY/stages, the sweep's own store)."""
   study = Path(study)
+  store = Path(stages) if stages else study / "stages"
   path = study / "results.json"
   if not path.is_file():
     raise SystemExit(f"--study {study}: no results.json (expected a graspjax sweep output)")
@@ -98,8 +100,9 @@ def study_methods(study, camera: str, where=()) -> list[tuple[str, Path, str]]:
       raise SystemExit(f"{path}: trial {t['trial']} has stages {stages}, expected one dump and "
                        "one evaluate")
     label = ", ".join(str(v) for v in labels.values()) or t["trial"]
-    out.append((label, study / "stages" / dump[0] / "dump",
-                str(study / "stages" / ev[0] / "out" / "summary.json")))
+    if not (store / dump[0]).is_dir():
+      raise SystemExit(f"{store / dump[0]} does not exist: pass the sweep's --stages store")
+    out.append((label, store / dump[0] / "dump", str(store / ev[0] / "out" / "summary.json")))
   if not out:
     raise SystemExit(f"{path}: no trials on camera {camera}"
                      + (f" with {', '.join(f'{k}={v}' for k, v in where)}" if where else ""))
@@ -215,6 +218,8 @@ def main(argv=None) -> int:
   p.add_argument("--study", action="append", default=[], help="a graspjax sweep output: every "
                  "trial on --camera becomes a method (its dump and evaluate stages); repeatable "
                  "(sweeps scored on the same frames)")
+  p.add_argument("--stages", default=None, help="the stage store the --study sweeps used "
+                 "(their --stages; default STUDY/stages)")
   p.add_argument("--where", action="append", default=[], metavar="LABEL=VALUE",
                  help="keep only the --study trials with this label value, e.g. seed=0 "
                  "(repeatable)")
@@ -251,7 +256,7 @@ def main(argv=None) -> int:
     if not sep or not key:
       raise SystemExit(f"--where {w}: expected LABEL=VALUE")
     where.append((key, value))
-  methods = [m for study in args.study for m in study_methods(study, args.camera, where)]
+  methods = [m for study in args.study for m in study_methods(study, args.camera, where, args.stages)]
   if not methods and not args.method:
     raise SystemExit("give --method LABEL DUMP [AP] (repeat) or --study DIR")
   for m in args.method:

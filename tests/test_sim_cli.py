@@ -378,6 +378,8 @@ def test_sim_rank_reads_a_studys_trials(tmp_path):
      "stages": ["dump-7", "evaluate-8"]},
   ]
   (tmp_path / "results.json").write_text(json.dumps({"study": "s", "trials": trials}))
+  for k in (3, 5, 7, 9):
+    (tmp_path / "stages" / f"dump-{k}").mkdir(parents=True)
   got = sim_rank.study_methods(tmp_path, "kinect")
   assert got == [("AVN+FAS", tmp_path / "stages" / "dump-3" / "dump",
                   str(tmp_path / "stages" / "evaluate-4" / "out" / "summary.json")),
@@ -387,6 +389,13 @@ def test_sim_rank_reads_a_studys_trials(tmp_path):
   assert [g[0] for g in got] == ["Random+FAS, 1"]
   with pytest.raises(SystemExit, match="no trials on camera kinect with seed=2"):
     sim_rank.study_methods(tmp_path, "kinect", where=[("seed", "2")])
+  store = tmp_path / "store"
+  (tmp_path / "stages").rename(store)
+  with pytest.raises(SystemExit, match="pass the sweep's --stages store"):
+    sim_rank.study_methods(tmp_path, "kinect")
+  got = sim_rank.study_methods(tmp_path, "kinect", stages=store)
+  assert got[0][1] == store / "dump-3" / "dump"
+  store.rename(tmp_path / "stages")
   trials[0]["stages"].append("dump-9")
   (tmp_path / "results.json").write_text(json.dumps({"study": "s", "trials": trials}))
   with pytest.raises(SystemExit, match="expected one dump and one evaluate"):
