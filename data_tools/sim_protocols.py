@@ -318,7 +318,8 @@ class Detector:
   cam_to_world, seed) -> (N, 17)`` camera-frame grasps, best first.
 
   Args:
-    source: ``avn`` | ``gt`` | ``random`` | a comparator (:data:`COMPARATORS`).
+    source: ``avn`` | ``gt`` | ``random`` | a comparator of
+      :data:`graspjax.models.PREDICTORS`.
     dataset: the GraspNetDataset (``gt``: its grasp labels).
     camera: the dataset camera.
     checkpoint: ``avn`` or a comparator: the training workdir.

@@ -256,7 +256,8 @@ def main(argv=None) -> int:
     if not sep or not key:
       raise SystemExit(f"--where {w}: expected LABEL=VALUE")
     where.append((key, value))
-  methods = [m for study in args.study for m in study_methods(study, args.camera, where, args.stages)]
+  methods = [m for study in args.study
+             for m in study_methods(study, args.camera, where, args.stages)]
   if not methods and not args.method:
     raise SystemExit("give --method LABEL DUMP [AP] (repeat) or --study DIR")
   for m in args.method:

@@ -343,7 +343,8 @@ def test_sim_rank_script_reports_sim_success_beside_ap_and_the_rank_correlation(
   # a rerun reuses the simulations it finds, by dump: in another order too
   summary = out / sim_rank.method_slug(tmp / "A") / "sim_mu0.4" / "summary.json"
   mtime = summary.stat().st_mtime_ns
-  reordered = [a for label in "CBA" for a in args[4 * "ABC".index(label):4 * "ABC".index(label) + 4]]
+  by_label = {args[i + 1]: args[i:i + 4] for i in range(0, len(args), 4)}
+  reordered = [a for label in "CBA" for a in by_label[label]]
   assert sim_rank.main(common[:-len(args)] + reordered) == 0
   assert summary.stat().st_mtime_ns == mtime
   report = json.loads((out / "sim_rank.json").read_text())

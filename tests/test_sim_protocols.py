@@ -165,7 +165,8 @@ def test_bad_settings_and_sources_are_refused(box_episode):
     P.ProtocolConfig(settle_time=0.0)
   with pytest.raises(ValueError, match="ProtocolConfig.min_height: expected >= 0"):
     P.ProtocolConfig(min_height=-0.01)
-  with pytest.raises(P.ProtocolError, match=r"expected one of avn \| gt \| random \| chu \| ggcnn \| pointnet"):
+  with pytest.raises(P.ProtocolError,
+                     match=r"expected one of avn \| gt \| random \| chu \| ggcnn \| pointnet"):
     P.Detector("fang", box_episode.dataset, "kinect")
   with pytest.raises(P.ProtocolError, match="source pointnet needs --checkpoint"):
     P.Detector("pointnet", box_episode.dataset, "kinect")

@@ -26,7 +26,8 @@ def register(sub) -> None:
   p.add_argument("--camera", required=True, choices=("kinect", "realsense"))
   _common.add_scene_args(p, "clutter: the scenes to clear; single: the first scene's recorded "
                          "cameras are the views")
-  p.add_argument("--source", required=True, choices=("avn", "gt", "random", "pointnet", "ggcnn", "chu"))
+  p.add_argument("--source", required=True,
+                 choices=("avn", "gt", "random", "pointnet", "ggcnn", "chu"))
   p.add_argument("--checkpoint", default="", help="training workdir (avn or a comparator)")
   p.add_argument("--image-wh", default="384,288", help="network input W,H (sources gt / random)")
   p.add_argument("--model-ids", default="", help="single: these models (default: --objects of "
