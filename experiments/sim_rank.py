@@ -147,7 +147,7 @@ def simulated(dataset, dump, scenes, frames, friction, top_k, out, engine, overr
         and old.get("frames") == list(frames) and old.get("camera") == dataset.camera
         and "success_at_k" in old):
       print(f"  reusing {summary_path}", flush=True)
-      return old
+      return {**old, "reused": True}
   return sim_run.simulate(dataset, dump, scenes, frames, cfg, top_k, out, progress=False,
                           engine=engine)
 
@@ -201,7 +201,9 @@ def markdown(report: dict) -> str:
   for c in report["correlations"]:
     lines.append(f"| {c['ap']} | sim@{c['k']} (mu {c['friction']:g}) | {fmt(c['spearman'], 2)} "
                  f"| {fmt(c['kendall'], 2)} |")
-  lines += ["", f"Simulation: {report['attempts']} attempts in {report['sim_seconds']:.0f} s."]
+  lines += ["", f"Simulation: {report['attempts']} new attempts in {report['sim_seconds']:.0f} s"
+            + (f"; {report['reused_attempts']} reused from earlier runs." if report.get(
+              "reused_attempts") else ".")]
   return "\n".join(lines) + "\n"
 
 
@@ -280,7 +282,7 @@ def main(argv=None) -> int:
   report = {"note": args.note, "dataset": str(args.dataset), "camera": args.camera,
             "scenes": scenes, "frames": frames, "images": len(scenes) * len(frames),
             "top_k": args.top_k, "k": ks, "frictions": frictions, "methods": [],
-            "attempts": 0, "sim_seconds": 0.0}
+            "attempts": 0, "sim_seconds": 0.0, "reused_attempts": 0}
   for label, dump, ap_source in methods:
     slug = method_slug(dump)
     print(f"[{label}] {dump}", flush=True)
@@ -292,8 +294,11 @@ def main(argv=None) -> int:
       t0 = time.perf_counter()
       summary = simulated(ds, dump, scenes, frames, f, args.top_k, sim_out, args.engine,
                           args.overrides)
-      report["sim_seconds"] += time.perf_counter() - t0
-      report["attempts"] += summary["attempts"]
+      if summary.get("reused"):
+        report["reused_attempts"] += summary["attempts"]
+      else:
+        report["sim_seconds"] += time.perf_counter() - t0
+        report["attempts"] += summary["attempts"]
       entry["sim"][f"{f:g}"] = {
         str(k): {**success_lib.summarise(success_lib.read_success_at_k(
           sim_out, scenes, frames, args.camera, k), scenes, frames), "out": str(sim_out)}

@@ -347,6 +347,8 @@ def test_sim_rank_script_reports_sim_success_beside_ap_and_the_rank_correlation(
   reordered = [a for label in "CBA" for a in by_label[label]]
   assert sim_rank.main(common[:-len(args)] + reordered) == 0
   assert summary.stat().st_mtime_ns == mtime
+  assert "Simulation: 0 new attempts in 0 s; 10 reused from earlier runs." in (
+    out / "sim_rank.md").read_text()
   report = json.loads((out / "sim_rank.json").read_text())
   assert [m["label"] for m in report["methods"]] == ["C", "B", "A"]
   assert {m["label"]: m["sim"]["0.4"]["1"]["success_at_k"] for m in report["methods"]} == {
