@@ -53,6 +53,10 @@ def trainer(config: Any) -> Callable:
 RUN_FILES = ("config.json", "metrics.jsonl", "checkpoints")
 """What a training run writes into its workdir."""
 
+PRESENTATION_FIELDS = frozenset({"progress"})
+"""Config fields that change what a run shows, not what it computes: a run continued with
+another value of one of them is the same run (``graspjax sweep --quiet`` turns bars off)."""
+
 
 def _flat(d: dict, prefix: str = "") -> dict:
   out = {}
@@ -69,8 +73,9 @@ def check_workdir(config: Any, workdir, allow_changed: bool = False) -> bool:
 
   Refuses (ValueError naming the path and the fields): a file; a folder holding other
   things than a run; checkpoints without a ``config.json``; a run of another config class;
-  a run whose config differs from ``config`` (unless ``allow_changed``: the run then
-  continues with the new config).
+  a run whose config differs from ``config`` in a field other than the
+  ``PRESENTATION_FIELDS`` (unless ``allow_changed``: the run then continues with the new
+  config).
   """
   import json  # noqa: PLC0415
   from pathlib import Path  # noqa: PLC0415
@@ -97,7 +102,7 @@ def check_workdir(config: Any, workdir, allow_changed: bool = False) -> bool:
   if set(old_f) != set(new_f):
     raise ValueError(f"{path}: that run has another kind of config (fields "
                      f"{sorted(set(old_f) ^ set(new_f))[:6]} differ); choose a new --workdir")
-  changed = sorted(k for k in new_f if old_f[k] != new_f[k])
+  changed = sorted(k for k in new_f if old_f[k] != new_f[k] and k not in PRESENTATION_FIELDS)
   if changed and not allow_changed:
     shown = ", ".join(f"{k}: {old_f[k]!r} -> {new_f[k]!r}" for k in changed[:6])
     raise ValueError(f"--workdir {workdir} holds a run with another config ({shown}"

@@ -168,3 +168,27 @@ def test_the_planar_avn_control_row_keeps_only_rectangle_classes():
     approach = arr[:, 4:13].reshape(-1, 3, 3)[:, :, 0]
     near = np.abs(approach @ kept_approaches.T).max(1) > 1 - 1e-5
     assert near.all() == only_kept
+
+
+@dataclasses.dataclass(frozen=True)
+class BarConfig(FakeConfig):
+  """A config with a progress bar switch, as every trainer's has."""
+
+  progress: bool = True
+
+
+def test_a_quiet_sweep_trains_without_bars_and_resumes_either_way(monkeypatch, tmp_path):
+  seen = []
+
+  def train(config, workdir):
+    seen.append(config.progress)
+    return fake_train(config, workdir)
+
+  monkeypatch.setitem(models.TRAINERS, f"{__name__}.BarConfig", f"{__name__}:fake_train")
+  monkeypatch.setattr(models, "trainer", lambda config: train)
+  run = tmp_path / "run"
+  S.Library(progress=False).train(BarConfig(), run)
+  S.Library(progress=True).train(BarConfig(), run)   # the same run, bars on
+  assert seen == [False, True]
+  with pytest.raises(ValueError, match="offset: 0.05 -> 0.1"):     # a real change still refused
+    models.train(BarConfig(offset=0.1), run)

@@ -456,6 +456,9 @@ class Library:
   def train(self, config, workdir: Path) -> dict:
     from graspjax import models  # noqa: PLC0415
 
+    if not self.progress and getattr(config, "progress", False):
+      # presentation only: the stage key was computed from the config before this
+      config = dataclasses.replace(config, progress=False)
     result = models.train(config, workdir)
     return {"workdir": str(workdir), "step": int(result.get("step", 0))}
 
