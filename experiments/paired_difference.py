@@ -14,6 +14,12 @@ level of the noise study):
 
   python experiments/paired_difference.py runs/noise_avn runs/noise_pointnet --axis modality \\
     --where noise=0.01 --pair "rgb=Fang et al. (point cloud)"
+
+Each trial also carries the label ``workdir`` (its workdir's folder name), so the same trials
+run in two workdirs with different ``--set`` overrides pair by workdir:
+
+  python experiments/paired_difference.py runs/nd_rs runs/nd_rs_released --axis workdir \\
+    --where model=iid --where where=fas --pair "nd_rs_released=nd_rs"
 """
 
 from __future__ import annotations
@@ -31,9 +37,14 @@ SPLITS = ("seen", "similar", "novel")
 
 
 def load_trials(workdir: Path) -> list[dict]:
+  """The workdir's finished trials, each labelled ``workdir`` = the folder's name."""
   trials = [json.loads(p.read_text()) for p in sorted((workdir / "trials").glob("*/result.json"))]
   if not trials:
     raise SystemExit(f"{workdir}/trials: no finished trial (run the sweep first)")
+  for t in trials:
+    if "workdir" in t["labels"]:
+      raise SystemExit(f"{workdir}: a trial already has a label 'workdir'")
+    t["labels"]["workdir"] = workdir.resolve().name
   return trials
 
 

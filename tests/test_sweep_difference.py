@@ -52,3 +52,26 @@ def test_the_paired_difference_script_splits_labels_holding_equals_and_filters_r
   assert script.select(trials, ["noise=0.01"]) == trials[:1]
   with pytest.raises(SystemExit, match="no trial matches"):
     script.select(trials, ["noise=0.5"])
+
+
+def test_the_paired_difference_script_pairs_the_same_trials_across_workdirs(tmp_path, capsys):
+  import importlib.util
+  import json
+  from pathlib import Path
+
+  spec = importlib.util.spec_from_file_location(
+    "paired_difference", Path(__file__).resolve().parents[1] / "experiments" / "paired_difference.py")
+  script = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(script)
+  rng = np.random.default_rng(3)
+  base = rng.uniform(0, 40, (3, 4))
+  for name, shift in (("paper", 0.0), ("released", -2.0)):
+    trial = {"labels": {"camera": "realsense", "model": "iid", "seed": "0"},
+             "images": {s: _table(base + shift, frames=(0, 8, 16, 24)) for s in ("seen", "similar", "novel")}}
+    out = tmp_path / name / "trials" / "t0"
+    out.mkdir(parents=True)
+    (out / "result.json").write_text(json.dumps(trial))
+  assert script.main([str(tmp_path / "released"), str(tmp_path / "paper"), "--axis", "workdir",
+                      "--pair", "released=paper"]) == 0
+  row = capsys.readouterr().out.strip().splitlines()[-1]
+  assert "| realsense | released | paper | 0; 0 | -2.0 | [-2.0, -2.0] |" == row
