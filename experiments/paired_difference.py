@@ -20,6 +20,12 @@ run in two workdirs with different ``--set`` overrides pair by workdir:
 
   python experiments/paired_difference.py runs/nd_rs runs/nd_rs_released --axis workdir \\
     --where model=iid --where where=fas --pair "nd_rs_released=nd_rs"
+
+``--where-a`` / ``--where-b`` filter only row A's / row B's trials, for a row B that lives under
+other labels (the noise study's one clean trial is labelled model=iid):
+
+  python experiments/paired_difference.py runs/nd_rs --axis where --pair fas=clean \\
+    --where-a model=z2 --where-b model=iid
 """
 
 from __future__ import annotations
@@ -85,6 +91,10 @@ def main(argv=None) -> int:
   ap.add_argument("workdir", type=Path, nargs="+", help="sweep workdir(s); their trials are pooled")
   ap.add_argument("--where", action="append", default=[], metavar="KEY=VALUE",
                   help="keep only trials with this label (repeatable)")
+  ap.add_argument("--where-a", action="append", default=[], metavar="KEY=VALUE",
+                  help="keep only these trials for row A (repeatable)")
+  ap.add_argument("--where-b", action="append", default=[], metavar="KEY=VALUE",
+                  help="keep only these trials for row B (repeatable)")
   ap.add_argument("--axis", default="variant")
   ap.add_argument("--pair", action="append", required=True, metavar="A=B")
   ap.add_argument("--metric", default="AP")
@@ -96,8 +106,8 @@ def main(argv=None) -> int:
   for pair in args.pair:
     a, b = split_pair(pair, {t["labels"].get(args.axis) for t in trials})
     for cam in cameras:
-      ga, sa = groups(trials, args.axis, a, cam, args.metric)
-      gb, sb = groups(trials, args.axis, b, cam, args.metric)
+      ga, sa = groups(select(trials, args.where_a), args.axis, a, cam, args.metric)
+      gb, sb = groups(select(trials, args.where_b), args.axis, b, cam, args.metric)
       if ga is None or gb is None:
         continue
       d, lo, hi = difference_interval(ga, gb, args.metric)

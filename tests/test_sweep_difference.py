@@ -75,3 +75,10 @@ def test_the_paired_difference_script_pairs_the_same_trials_across_workdirs(tmp_
                       "--pair", "released=paper"]) == 0
   row = capsys.readouterr().out.strip().splitlines()[-1]
   assert "| realsense | released | paper | 0; 0 | -2.0 | [-2.0, -2.0] |" == row
+  # side filters: row A's trials under one label, row B's under another
+  assert script.main([str(tmp_path / "released"), str(tmp_path / "paper"), "--axis", "workdir",
+                      "--pair", "released=paper", "--where-a", "model=iid", "--where-b", "seed=0"]) == 0
+  assert capsys.readouterr().out.strip().splitlines()[-1] == row
+  with pytest.raises(SystemExit, match="no trial matches"):
+    script.main([str(tmp_path / "released"), str(tmp_path / "paper"), "--axis", "workdir",
+                 "--pair", "released=paper", "--where-b", "model=z2"])
