@@ -7,6 +7,10 @@ cut) that collide with the scene and that close on nothing. Several workdirs poo
 trials, as experiments/paired_difference.py does.
 
   python experiments/outcomes.py runs/sweeps/main_small --axis method [--stages DIR]
+
+``--axis`` may name several labels, comma-separated (``--axis model,where``): a row per
+combination of their values, joined by " / ". Each trial also carries the label ``workdir``
+(its workdir's folder name), as in experiments/paired_difference.py.
 """
 
 from __future__ import annotations
@@ -34,7 +38,8 @@ def trial_rows(workdir: Path, stages: Path | None) -> list[dict]:
       raise SystemExit(f"{result_path} does not exist: pass the sweep's --stages store")
     outcomes = json.loads(result_path.read_text())["result"].get("outcomes", {})
     ap = sum(trial["metrics"][s]["AP"] for s in SPLITS) / len(SPLITS)
-    rows.append({"labels": trial["labels"], "AP": ap, "grasps": outcomes.get("grasps", 0),
+    labels = {**trial["labels"], "workdir": workdir.resolve().name}
+    rows.append({"labels": labels, "AP": ap, "grasps": outcomes.get("grasps", 0),
                  "collide": outcomes.get("collision_rate", float("nan")),
                  "empty": outcomes.get("empty_rate", float("nan"))})
   if not rows:
@@ -45,14 +50,17 @@ def trial_rows(workdir: Path, stages: Path | None) -> list[dict]:
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   ap.add_argument("workdir", type=Path, nargs="+", help="sweep workdir(s); their trials are pooled")
-  ap.add_argument("--axis", default="method", help="label whose values are the rows")
+  ap.add_argument("--axis", default="method",
+                  help="label whose values are the rows (several: comma-separated)")
   ap.add_argument("--camera-label", default="camera", help="label whose values are the column groups")
   ap.add_argument("--stages", type=Path, default=None, help="stage store (default WORKDIR/stages)")
   args = ap.parse_args(argv)
+  keys = args.axis.split(",")
   groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
   for w in args.workdir:
     for r in trial_rows(w, args.stages):
-      groups[(str(r["labels"].get(args.axis)), str(r["labels"].get(args.camera_label)))].append(r)
+      value = " / ".join(str(r["labels"].get(k)) for k in keys)
+      groups[(value, str(r["labels"].get(args.camera_label)))].append(r)
   print(f"| {args.axis} | {args.camera_label} | seeds | mean AP | scored grasps | collide | empty |")
   print("|---|---|---|---:|---:|---:|---:|")
   for (value, camera), rs in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):

@@ -82,3 +82,29 @@ def test_the_paired_difference_script_pairs_the_same_trials_across_workdirs(tmp_
   with pytest.raises(SystemExit, match="no trial matches"):
     script.main([str(tmp_path / "released"), str(tmp_path / "paper"), "--axis", "workdir",
                  "--pair", "released=paper", "--where-b", "model=z2"])
+
+
+def test_the_outcomes_script_weights_shares_by_grasps_and_groups_by_several_labels(tmp_path, capsys):
+  import importlib.util
+  import json
+  from pathlib import Path
+
+  spec = importlib.util.spec_from_file_location(
+    "outcomes", Path(__file__).resolve().parents[1] / "experiments" / "outcomes.py")
+  script = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(script)
+  trials = [({"camera": "kinect", "model": "iid", "where": "fas", "seed": "0"}, 100, 0.5, 0.1, 9.0),
+            ({"camera": "kinect", "model": "iid", "where": "fas", "seed": "1"}, 300, 0.1, 0.3, 12.0),
+            ({"camera": "kinect", "model": "iid", "where": "clean", "seed": "0"}, 50, 0.2, 0.0, 20.0)]
+  for i, (labels, grasps, collide, empty, ap) in enumerate(trials):
+    (tmp_path / "stages" / f"evaluate-{i}").mkdir(parents=True)
+    (tmp_path / "stages" / f"evaluate-{i}" / "result.json").write_text(json.dumps(
+      {"result": {"outcomes": {"grasps": grasps, "collision_rate": collide, "empty_rate": empty}}}))
+    (tmp_path / "w" / "trials" / f"t{i}").mkdir(parents=True)
+    (tmp_path / "w" / "trials" / f"t{i}" / "result.json").write_text(json.dumps(
+      {"labels": labels, "stages": [f"dump-{i}", f"evaluate-{i}"],
+       "metrics": {s: {"AP": ap} for s in ("seen", "similar", "novel")}}))
+  assert script.main([str(tmp_path / "w"), "--axis", "model,where", "--stages", str(tmp_path / "stages")]) == 0
+  rows = capsys.readouterr().out.strip().splitlines()[2:]
+  assert rows == ["| iid / clean | kinect | 0 | 20.0 | 50 | 20.0% | 0.0% |",
+                  "| iid / fas | kinect | 0,1 | 10.5 | 400 | 20.0% | 25.0% |"]
