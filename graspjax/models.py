@@ -50,8 +50,10 @@ def trainer(config: Any) -> Callable:
   return _resolve(TRAINERS[name])
 
 
-RUN_FILES = ("config.json", "metrics.jsonl", "checkpoints")
-"""What a training run writes into its workdir."""
+RUN_FILES = ("config.json", "metrics.jsonl", "checkpoints", "environment.jsonl")
+"""What a training run writes into its workdir (``environment.jsonl``: one
+:func:`graspjax.outputs.environment` line per start or resume, so a run continued on another
+machine says so)."""
 
 PRESENTATION_FIELDS = frozenset({"progress"})
 """Config fields that change what a run shows, not what it computes: a run continued with
@@ -85,8 +87,8 @@ def check_workdir(config: Any, workdir, allow_changed: bool = False) -> bool:
   workdir = Path(workdir)
   if workdir.exists() and not workdir.is_dir():
     raise ValueError(f"--workdir {workdir} is a file; expected a run folder")
-  if not workdir.is_dir() or not any(workdir.iterdir()):
-    return False
+  if not workdir.is_dir() or all(p.name == "environment.jsonl" for p in workdir.iterdir()):
+    return False  # new (a start killed before config.json leaves only its environment line)
   others = sorted(p.name for p in workdir.iterdir() if p.name not in RUN_FILES and not p.name.startswith("."))
   path = workdir / "config.json"
   if not path.is_file():
@@ -120,9 +122,18 @@ def train(config: Any, workdir, allow_changed: bool = False) -> dict:
   import shutil  # noqa: PLC0415
   from pathlib import Path  # noqa: PLC0415
 
+  import json  # noqa: PLC0415
+  import time  # noqa: PLC0415
+
+  from graspjax import outputs  # noqa: PLC0415
+
   fn = trainer(config)
   existed = check_workdir(config, workdir, allow_changed)
   try:
+    Path(workdir).mkdir(parents=True, exist_ok=True)
+    with open(Path(workdir) / "environment.jsonl", "a") as f:
+      f.write(json.dumps({"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **outputs.environment()},
+                         sort_keys=True) + "\n")
     return fn(config, workdir)
   except BaseException:
     ckpt = Path(workdir) / "checkpoints"

@@ -5,16 +5,77 @@
   even with ``overwrite``), and an existing one is replaced only with ``overwrite``;
 * digests of a command's inputs (:func:`dataset_digest`, :func:`checkpoint_digest`,
   :func:`tree_digest`), recorded beside outputs so a resumed run can tell whether what it
-  reads has changed.
+  reads has changed;
+* :func:`environment`: the versions and machine that produced an output, recorded beside
+  it (never in a key) so that results which differ between machines can be traced.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import importlib.metadata
 import json
 import os
+import platform
+import sys
 from pathlib import Path
 from typing import Any, Iterable
+
+
+ENVIRONMENT_PACKAGES = ("jax", "jaxlib", "flax", "optax", "orbax-checkpoint", "grain", "numpy",
+                        "scipy", "opencv-python-headless", "trimesh", "embreex", "mujoco")
+
+
+# instruction sets that change which kernels XLA's CPU backend emits (and so float results)
+CPU_FEATURES = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_bf16", "avx512_fp16", "amx_tile")
+
+
+def _cpu() -> tuple[str, list[str]]:
+  """The CPU's model name and which of :data:`CPU_FEATURES` it has (Linux; else best effort)."""
+  model, flags = "", set()
+  try:
+    with open("/proc/cpuinfo") as f:
+      for line in f:
+        if line.startswith("model name") and not model:
+          model = line.partition(":")[2].strip()
+        elif line.startswith("flags") and not flags:
+          flags = set(line.partition(":")[2].split())
+  except OSError:
+    pass
+  return model or platform.processor() or "unknown", [f for f in CPU_FEATURES if f in flags]
+
+
+@functools.lru_cache(maxsize=None)
+def _static_environment() -> dict:
+  versions = {}
+  for name in ENVIRONMENT_PACKAGES:
+    try:
+      versions[name] = importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+      versions[name] = None
+  from graspjax import __version__  # noqa: PLC0415 (graspjax/__init__ imports nothing heavy)
+
+  cpu, features = _cpu()
+  return {"graspjax": __version__, "python": platform.python_version(),
+          "machine": platform.machine(), "system": platform.system(), "cpu": cpu,
+          "cpu_features": features, "cpu_count": os.cpu_count(), "packages": versions}
+
+
+def environment() -> dict:
+  """What produced an output: graspjax, Python and package versions (None: not installed),
+  the CPU model, count and instruction sets and, when JAX is already imported, its backend and devices (JAX is
+  never imported or initialised here). ``XLA_FLAGS`` is recorded too, as it changes numerics."""
+  env = dict(_static_environment())
+  env["xla_flags"] = os.environ.get("XLA_FLAGS", "")
+  jax = sys.modules.get("jax")
+  if jax is not None:
+    try:
+      env["jax_backend"] = jax.default_backend()
+      env["jax_devices"] = sorted({d.device_kind for d in jax.devices()})
+    except Exception as e:  # noqa: BLE001 (a broken backend must not lose a result)
+      env["jax_backend"] = f"unavailable: {e}"
+  return env
 
 
 class OutputError(ValueError):

@@ -192,3 +192,32 @@ def test_a_quiet_sweep_trains_without_bars_and_resumes_either_way(monkeypatch, t
   assert seen == [False, True]
   with pytest.raises(ValueError, match="offset: 0.05 -> 0.1"):     # a real change still refused
     models.train(BarConfig(offset=0.1), run)
+
+
+def test_each_training_start_records_its_environment_and_a_killed_start_is_a_new_run(registered, tmp_path):
+  import importlib.metadata
+
+  run = tmp_path / "run"
+  models.train(FakeConfig(), run)
+  models.train(FakeConfig(), run)  # resumed: a second line
+  lines = [json.loads(x) for x in (run / "environment.jsonl").read_text().splitlines()]
+  assert len(lines) == 2 and lines[0]["packages"]["jax"] == importlib.metadata.version("jax")
+  assert lines[0]["cpu_count"] >= 1 and "started" in lines[0]
+  # a start killed before its config.json leaves only the environment line: still a new run
+  fresh = tmp_path / "fresh"
+  fresh.mkdir()
+  (fresh / "environment.jsonl").write_text("{}\n")
+  assert models.check_workdir(FakeConfig(), fresh) is False
+  # a start that fails before its first checkpoint leaves nothing behind
+  monkeypatch = pytest.MonkeyPatch()
+  monkeypatch.setitem(models.TRAINERS, f"{__name__}.FakeConfig", f"{__name__}:failing_train")
+  try:
+    with pytest.raises(RuntimeError, match="boom"):
+      models.train(FakeConfig(), tmp_path / "failed")
+  finally:
+    monkeypatch.undo()
+  assert not any((tmp_path / "failed").iterdir())
+
+
+def failing_train(config, workdir):
+  raise RuntimeError("boom")

@@ -236,6 +236,12 @@ def test_local_run_writes_results_and_runs_each_shared_stage_once(fake):
   rgb = [by[f"modality=rgb__noise={s}"]["metrics"]["seen"]["AP"] for s in ("0", "0.002", "0.01")]
   assert rgb[0] > rgb[1] > rgb[2]
   assert by["random"]["metrics"]["seen"]["AP"] < min(rgb[:2])
+  # every stage records the versions and machine that produced it (beside the result, not in the key)
+  import importlib.metadata
+  for rec in (wd / "stages").glob("*/result.json"):
+    env = json.loads(rec.read_text())["environment"]
+    assert env["packages"]["numpy"] == importlib.metadata.version("numpy") and env["cpu_count"] >= 1
+    assert "environment" not in json.loads((rec.parent / "spec.json").read_text())
   # per-trial files: resolved config before, result after
   cfg = json.loads((wd / "trials" / "modality=depth__noise=0.01" / "config.json").read_text())
   assert cfg["experiment"]["test_depth_noise"] == 0.01

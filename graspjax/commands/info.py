@@ -9,22 +9,16 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-  import importlib.metadata as md
-  import platform
-
-  from graspjax import __version__
-
-  print(f"graspjax {__version__}  python {platform.python_version()}  {platform.machine()}")
-  for name in ("jax", "jaxlib", "flax", "optax", "orbax-checkpoint", "grain", "numpy", "scipy",
-               "opencv-python-headless", "trimesh", "embreex"):
-    try:
-      version = md.version(name)
-    except md.PackageNotFoundError:
-      version = "not installed"
-    print(f"  {name:24s} {version}")
   import jax
 
-  print(f"JAX backend: {jax.default_backend()}  processes: {jax.process_count()}")
+  from graspjax import outputs
+
+  env = outputs.environment()
+  print(f"graspjax {env['graspjax']}  python {env['python']}  {env['machine']}  "
+        f"{env['cpu']} ({env['cpu_count']} CPUs; {' '.join(env['cpu_features'])})")
+  for name, version in env["packages"].items():
+    print(f"  {name:24s} {version or 'not installed'}")
+  print(f"JAX backend: {env['jax_backend']}  processes: {jax.process_count()}")
   for d in jax.devices():
     print(f"  {d.id}: {d.platform} {d.device_kind}")
   return 0

@@ -26,6 +26,7 @@ from typing import Any, Iterable
 
 from graspjax import config as config_lib
 from graspjax import engines as engines_lib
+from graspjax import outputs as outputs_lib
 from graspjax.sweep import keys as keys_lib
 from graspjax.sweep import results as results_lib
 from graspjax.sweep.schema import (METRICS, ResolvedTrial, StudyConfig, SweepError, _safe_name,
@@ -65,6 +66,7 @@ def run_stage(ctx: Context, stage: Stage) -> dict:
     t0 = time.time()
     result = stage.run(ctx)
     results_lib.write_json(d / "result.json", {**spec, "key": stage.key, "seconds": time.time() - t0,
+                                               "environment": outputs_lib.environment(),
                                                "result": result})
     return result
 
