@@ -2,7 +2,7 @@
 # The session-9 sweeps (this machine: 2 CPU cores, no GPU); one sweep call per row group.
 # SNAP: a checkout of 8c4d0ab whose data/synthetic_small is `graspjax make-dataset --preset
 # small`; RUNS: where the workdirs and the shared stage store go. Rerunning skips what is done.
-# Seed 2 of the loss, occlusion, switch and decomposition rows is listed but did not fit the
+# Seed 2 of L2, focal and the occlusion, switch and decomposition rows is listed but did not fit the
 # session (see RESULTS.md).
 set -u
 SNAP=${SNAP:-/work/snap4}; RUNS=${RUNS:-/work/runs}; PY=${PY:-python}
