@@ -117,13 +117,12 @@ def train(config: Any, workdir, allow_changed: bool = False) -> dict:
   """Train (or resume) ``config`` in ``workdir``; returns the trainer's final metrics.
 
   The workdir is checked first (:func:`check_workdir`); a new run that fails before its
-  first checkpoint leaves no ``config.json``, ``metrics.jsonl`` or empty ``checkpoints/``.
+  first checkpoint leaves none of :data:`RUN_FILES` (an empty ``checkpoints/`` included).
   """
-  import shutil  # noqa: PLC0415
-  from pathlib import Path  # noqa: PLC0415
-
   import json  # noqa: PLC0415
+  import shutil  # noqa: PLC0415
   import time  # noqa: PLC0415
+  from pathlib import Path  # noqa: PLC0415
 
   from graspjax import outputs  # noqa: PLC0415
 

@@ -64,8 +64,9 @@ def _static_environment() -> dict:
 
 def environment() -> dict:
   """What produced an output: graspjax, Python and package versions (None: not installed),
-  the CPU model, count and instruction sets and, when JAX is already imported, its backend and devices (JAX is
-  never imported or initialised here). ``XLA_FLAGS`` is recorded too, as it changes numerics."""
+  the CPU model, count and instruction sets, ``XLA_FLAGS`` (it changes numerics) and, when
+  the caller has imported JAX, its backend and device kinds (JAX is never imported here;
+  querying an imported JAX initialises its backend, as any computation would)."""
   env = dict(_static_environment())
   env["xla_flags"] = os.environ.get("XLA_FLAGS", "")
   jax = sys.modules.get("jax")
