@@ -76,6 +76,22 @@ def test_main_and_noise_studies_have_the_papers_shape():
     (s, a, b) for s in ("avn", "pointnet") for a in ("realsense", "kinect") for b in ("realsense", "kinect")}
 
 
+def test_label_ablations_have_three_seeds_and_share_the_default_model():
+  """The visibility and friction studies run seeds 0-2 like the loss study, and their default
+  row (visibility on) is the loss study's BCE model of the same seed: one stage, not a retrain."""
+  def plans(name):
+    trials = S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/{name}.py:small"))
+    return {(dict(t.labels)[axis], t.experiment.seed): S.plan_trial(t, REF).train.key
+            for t in trials for axis in (name.rsplit("_", 1)[1],)}
+  loss, visibility, friction = (plans(f"study_ablation_{k}") for k in ("loss", "visibility", "friction"))
+  for study in (loss, visibility, friction):
+    assert {seed for _, seed in study} == {0, 1, 2}
+  for seed in (0, 1, 2):
+    assert visibility["on", seed] == loss["bce", seed]
+    assert visibility["off", seed] != loss["bce", seed]
+  assert len(set(friction.values())) == len(friction) == 9   # 3 thresholds x 3 seeds
+
+
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
 def test_study_overrides_resolve_into_the_stages_configs(path):
   """Every train./tables./dump./evaluate. override of every trial resolves into its stage's

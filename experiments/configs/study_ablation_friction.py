@@ -22,7 +22,7 @@ def get_config(scale: str = "small") -> StudyConfig:
     # the grasp tables keep mu <= 0.8 (the loosest threshold); the labels then filter
     base=dataclasses.replace(common.base(scale), tables_set=("friction_threshold=0.8",)),
     axes=(Axis("friction", tuple(AxisValue(f"{m:g}", common.train_set("friction", m))
-                                 for m in (0.2, 0.4, 0.8))),),
+                                 for m in (0.2, 0.4, 0.8))), common.seed_axis()),
     tables=(TableSpec("AP by label friction threshold", rows=("friction",),
                       cols=("split", "metric"), metrics=("AP",)),),
   )

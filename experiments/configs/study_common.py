@@ -118,9 +118,9 @@ def comparators(scale: str) -> tuple[AxisValue, ...]:
 
 
 SEEDS = (0, 1, 2)
-"""Every trained row of the main, cross-domain, noise, loss and FAS-grid studies runs with
-these seeds (the same seeds seed the random candidates and tie breaks); tables average
-the seeds and give bootstrap intervals over test scenes and frames."""
+"""Every trained row of the main, cross-domain, noise, loss, FAS-grid, visibility and friction
+studies runs with these seeds (the same seeds seed the random candidates and tie breaks);
+tables average the seeds and give bootstrap intervals over test scenes and frames."""
 
 
 def seed_axis(seeds=SEEDS) -> "Axis":
