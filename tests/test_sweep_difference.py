@@ -108,3 +108,20 @@ def test_the_outcomes_script_weights_shares_by_grasps_and_groups_by_several_labe
   rows = capsys.readouterr().out.strip().splitlines()[2:]
   assert rows == ["| iid / clean | kinect | 0 | 20.0 | 50 | 20.0% | 0.0% |",
                   "| iid / fas | kinect | 0,1 | 10.5 | 400 | 20.0% | 25.0% |"]
+  # --heldout: the last test_seen eval of each trial's train stage, averaged over the row
+  for i, p1 in enumerate((0.2, 0.4)):
+    run = tmp_path / "stages" / f"train-{i}" / "run"
+    run.mkdir(parents=True)
+    records = [{"kind": "train", "step": 10, "loss": 1.0},
+               {"kind": "eval", "split": "test_seen", "step": 10, "precision@1": 0.9, "chance_precision": 0.1},
+               {"kind": "eval", "split": "test_novel", "step": 20, "precision@1": 0.9, "chance_precision": 0.1},
+               {"kind": "eval", "split": "test_seen", "step": 20, "precision@1": p1, "chance_precision": 0.1}]
+    run.joinpath("metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    result = tmp_path / "w" / "trials" / f"t{i}" / "result.json"
+    trial = json.loads(result.read_text())
+    result.write_text(json.dumps({**trial, "stages": [f"train-{i}"] + trial["stages"]}))
+  assert script.main([str(tmp_path / "w"), "--axis", "model,where", "--stages", str(tmp_path / "stages"),
+                      "--heldout"]) == 0
+  rows = capsys.readouterr().out.strip().splitlines()[2:]
+  assert rows == ["| iid / clean | kinect | 0 | 20.0 | 50 | 20.0% | 0.0% | nan (nan) |",
+                  "| iid / fas | kinect | 0,1 | 10.5 | 400 | 20.0% | 25.0% | 0.300 (0.100) |"]

@@ -25,7 +25,7 @@ $OC $R/nd_realsense $R/nd_realsense_released $R/nd_realsense_w010 --axis workdir
 echo; $OC $R/nd_realsense $R/nd_realsense_released $R/nd_realsense_w010 --axis workdir,model,where,seed $S
 } > $OUT/noise_decomposition_pairs.md 2>&1
 { echo "# Loss ablation"; $PD $R/loss --axis loss --pair bce=l2 --pair bce=focal --pair focal=l2
-  echo; $OC $R/loss --axis loss $S; echo; $OC $R/loss --axis loss,seed $S; } > $OUT/loss_pairs.md 2>&1
+  echo; $OC $R/loss --axis loss $S --heldout; echo; $OC $R/loss --axis loss,seed $S --heldout; } > $OUT/loss_pairs.md 2>&1
 { echo "# Occlusion"; D="paper grid, no occlusion (default)"
   $PD $R/occlusion --axis fas --pair "paper grid, t = 4 cm=$D" \
     --pair "width 0.10 m (released), no occlusion=$D" --pair "width 0.10 m (released), t = unbounded=$D" \
@@ -35,11 +35,11 @@ echo; $OC $R/nd_realsense $R/nd_realsense_released $R/nd_realsense_w010 --axis w
   echo; $OC $R/switches --axis switch $S; echo; $OC $R/switches --axis switch,seed $S; } > $OUT/switches_pairs.md 2>&1
 if [ -d $R/visibility/trials ]; then
 { echo "# Visibility"; $PD $R/visibility --axis visibility --pair on=off
-  echo; $OC $R/visibility --axis visibility $S; echo; $OC $R/visibility --axis visibility,seed $S; } > $OUT/visibility_pairs.md 2>&1
+  echo; $OC $R/visibility --axis visibility $S --heldout; echo; $OC $R/visibility --axis visibility,seed $S --heldout; } > $OUT/visibility_pairs.md 2>&1
 fi
 if [ -d $R/friction/trials ]; then
 { echo "# Friction"; $PD $R/friction --axis friction --pair 0.4=0.2 --pair 0.8=0.4 --pair 0.8=0.2
-  echo; $OC $R/friction --axis friction $S; echo; $OC $R/friction --axis friction,seed $S; } > $OUT/friction_pairs.md 2>&1
+  echo; $OC $R/friction --axis friction $S --heldout; echo; $OC $R/friction --axis friction,seed $S --heldout; } > $OUT/friction_pairs.md 2>&1
 fi
 for w in loss occlusion switches visibility friction nd_realsense nd_realsense_released nd_realsense_w010; do
   [ -f $R/$w/results.md ] && mkdir -p $OUT/$w && cp $R/$w/results.md $R/$w/results.csv $OUT/$w/
