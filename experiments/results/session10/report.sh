@@ -45,3 +45,6 @@ for w in loss occlusion switches visibility friction nd_realsense nd_realsense_r
   [ -f $R/$w/results.md ] && mkdir -p $OUT/$w && cp $R/$w/results.md $R/$w/results.csv $OUT/$w/
 done
 echo report written
+# grasps in each noise-decomposition dump before the metric's NMS and top-50 cut
+$PY experiments/results/session10/dump_counts.py $R/nd_realsense $R/nd_realsense_released $R/nd_realsense_w010 \
+  --stages $R/stages > $OUT/dump_counts.md 2>&1
