@@ -46,6 +46,7 @@ for s in 1 2; do
   sw study_noise_decomposition nd_realsense_released --set dump.search=released -- "${T[@]}"
   sw study_noise_decomposition nd_realsense_w010 --set "dump.fas.widths=[0.10]" -- "${T[@]}"
 done
-# 6. friction seed 1, if time allows
-sw study_ablation_friction friction -- "friction=0.2__seed=1" "friction=0.4__seed=1" "friction=0.8__seed=1"
+# 6. friction seed 1 at the default and at 0.8 (0.2 did not fit the session); in session 10 the
+#    README test command ran alone between steps 5 and 6
+sw study_ablation_friction friction -- "friction=0.4__seed=1" "friction=0.8__seed=1"
 echo "queue done $(date)"

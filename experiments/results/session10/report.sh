@@ -38,7 +38,10 @@ if [ -d $R/visibility/trials ]; then
   echo; $OC $R/visibility --axis visibility $S --heldout; echo; $OC $R/visibility --axis visibility,seed $S --heldout; } > $OUT/visibility_pairs.md 2>&1
 fi
 if [ -d $R/friction/trials ]; then
-{ echo "# Friction"; $PD $R/friction --axis friction --pair 0.4=0.2 --pair 0.8=0.4 --pair 0.8=0.2
+{ echo "# Friction (seed 1 ran for 0.4 and 0.8 only: pairs with 0.2 are seed 0's)"
+  $PD $R/friction --axis friction --pair 0.8=0.4
+  for s in 0 1; do $PD $R/friction --axis friction --pair 0.8=0.4 --where seed=$s | tail -1; done
+  $PD $R/friction --axis friction --pair 0.4=0.2 --pair 0.8=0.2 --where seed=0 | tail -2
   echo; $OC $R/friction --axis friction $S --heldout; echo; $OC $R/friction --axis friction,seed $S --heldout; } > $OUT/friction_pairs.md 2>&1
 fi
 for w in loss occlusion switches visibility friction nd_realsense nd_realsense_released nd_realsense_w010; do
