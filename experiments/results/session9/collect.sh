@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
-# Rewrites each session-9 workdir's results.md/csv over all its finished trials (no stage reruns).
+# Rewrites each workdir's results.md/csv over all its finished trials (no stage reruns).
+# Arguments: workdir names under $RUNS (default: session 9's).
 SNAP=${SNAP:-/work/snap4}; RUNS=${RUNS:-/work/runs}; cd "$SNAP"
 PY=${PY:-python}
-declare -A STUDY=([loss]=study_ablation_loss [occlusion]=study_occlusion [switches]=study_switches)
-for wd in loss occlusion switches nd_realsense nd_realsense_released nd_realsense_w010 nd_kinect nd_kinect_released nd_kinect_w010; do
+declare -A STUDY=([loss]=study_ablation_loss [occlusion]=study_occlusion [switches]=study_switches
+                  [visibility]=study_ablation_visibility [friction]=study_ablation_friction)
+WDS=("$@"); [ ${#WDS[@]} -gt 0 ] || WDS=(loss occlusion switches nd_realsense nd_realsense_released nd_realsense_w010 nd_kinect nd_kinect_released nd_kinect_w010)
+for wd in "${WDS[@]}"; do
   [ -d $RUNS/$wd/trials ] || continue
   study=${STUDY[$wd]:-study_noise_decomposition}
   extra=()
