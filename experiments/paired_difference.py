@@ -26,6 +26,13 @@ other labels (the noise study's one clean trial is labelled model=iid):
 
   python experiments/paired_difference.py runs/nd_rs --axis where --pair fas=clean \\
     --where-a model=z2 --where-b model=iid
+
+The interval above resamples test images only: it says how sure the difference is for these
+trainings. ``--over-seeds`` adds each seed's own difference and an interval that resamples
+the seeds too (graspjax.sweep.results.seed_difference_interval; rows A and B need the same
+seeds), for how much another set of trainings could move it:
+
+  python experiments/paired_difference.py runs/loss --axis loss --pair bce=focal --over-seeds
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from graspjax.sweep.results import difference_interval  # noqa: E402
+from graspjax.sweep.results import difference_interval, seed_difference_interval  # noqa: E402
 
 SPLITS = ("seen", "similar", "novel")
 
@@ -67,12 +74,27 @@ def select(trials: list[dict], where: list[str]) -> list[dict]:
 
 
 def groups(trials, axis: str, value: str, camera: str, metric: str):
+  """Row ``axis=value`` on ``camera``: per split, its trials' per-image tables in seed order,
+  and the seeds."""
   rows = [t for t in trials if t["labels"].get(axis) == value and t["labels"].get("camera") == camera]
   if not rows:
     return None, []
   if any(not all(s in (t.get("images") or {}) for s in SPLITS) for t in rows):
     raise SystemExit(f"{axis}={value!r} ({camera}): a trial has no per-image results")
-  return [[t["images"][s] for t in rows] for s in SPLITS], sorted(t["labels"].get("seed", "") for t in rows)
+  seed = lambda t: str(t["labels"].get("seed", ""))  # noqa: E731
+  rows.sort(key=lambda t: (len(seed(t)), seed(t)))
+  return [[t["images"][s] for t in rows] for s in SPLITS], [seed(t) for t in rows]
+
+
+def per_seed_differences(ga, gb, metric: str) -> list[float]:
+  """Each seed's mean-over-splits difference (groups in one seed order, as :func:`groups`)."""
+  return [sum(_mean(a[j][metric]) - _mean(b[j][metric]) for a, b in zip(ga, gb)) / len(ga)
+          for j in range(len(ga[0]))]
+
+
+def _mean(table) -> float:
+  flat = [v for row in table for v in row]
+  return sum(flat) / len(flat)
 
 
 def split_pair(pair: str, values: set) -> tuple[str, str]:
@@ -98,11 +120,14 @@ def main(argv=None) -> int:
   ap.add_argument("--axis", default="variant")
   ap.add_argument("--pair", action="append", required=True, metavar="A=B")
   ap.add_argument("--metric", default="AP")
+  ap.add_argument("--over-seeds", action="store_true",
+                  help="add each seed's difference and an interval that resamples the seeds too")
   args = ap.parse_args(argv)
   trials = select([t for w in args.workdir for t in load_trials(w)], args.where)
   cameras = sorted({t["labels"].get("camera") for t in trials}, key=str)
-  print(f"| camera | A | B | seeds (A; B) | mean {args.metric} A - B | 95% interval |")
-  print("|---|---|---|---|---|---|")
+  extra = " per seed | 95% interval, seeds resampled |" if args.over_seeds else ""
+  print(f"| camera | A | B | seeds (A; B) | mean {args.metric} A - B | 95% interval |{extra}")
+  print("|---|---|---|---|---|---|" + ("---|---|" if args.over_seeds else ""))
   for pair in args.pair:
     a, b = split_pair(pair, {t["labels"].get(args.axis) for t in trials})
     for cam in cameras:
@@ -111,7 +136,15 @@ def main(argv=None) -> int:
       if ga is None or gb is None:
         continue
       d, lo, hi = difference_interval(ga, gb, args.metric)
-      print(f"| {cam} | {a} | {b} | {','.join(sa)}; {','.join(sb)} | {d:+.1f} | [{lo:+.1f}, {hi:+.1f}] |")
+      line = f"| {cam} | {a} | {b} | {','.join(sa)}; {','.join(sb)} | {d:+.1f} | [{lo:+.1f}, {hi:+.1f}] |"
+      if args.over_seeds:
+        if sa != sb:
+          raise SystemExit(f"--over-seeds: {a!r} has seeds {sa} and {b!r} has {sb} ({cam}); "
+                           "each seed pairs with the same seed (filter with --where seed=...)")
+        _, slo, shi = seed_difference_interval(ga, gb, args.metric)
+        each = ", ".join(f"{v:+.1f}" for v in per_seed_differences(ga, gb, args.metric))
+        line += f" {each} | [{slo:+.1f}, {shi:+.1f}] |"
+      print(line)
   return 0
 
 

@@ -33,6 +33,42 @@ def test_the_difference_of_a_cell_with_itself_is_zero_and_other_images_are_refus
     difference_interval(g, other)
 
 
+def test_the_seed_interval_equals_the_image_interval_when_every_seed_agrees():
+  from graspjax.sweep.results import seed_difference_interval
+
+  rng = np.random.default_rng(4)
+  image = rng.uniform(0, 40, (2, 3, 4))  # per split
+  a = [[_table(image[i] + 1.5 + rng.normal(0, 1, (3, 4)))] for i in range(2)]
+  b = [[_table(image[i])] for i in range(2)]
+  three = lambda g: [[x[0]] * 3 for x in g]  # noqa: E731  (three identical seeds)
+  np.testing.assert_allclose(seed_difference_interval(three(a), three(b)), difference_interval(a, b),
+                             rtol=1e-12)
+
+
+def test_the_seed_interval_matches_a_loop_and_widens_when_seeds_disagree():
+  from graspjax.sweep.results import seed_difference_interval
+
+  rng = np.random.default_rng(5)
+  image = rng.uniform(0, 40, (3, 4))
+  shifts = (0.5, 2.0, 6.0)  # three trainings that disagree on the size of the gain
+  a = [[_table(image + d + rng.normal(0, 0.5, (3, 4))) for d in shifts]]
+  b = [[_table(image) for _ in shifts]]
+  d, lo, hi = seed_difference_interval(a, b, samples=400, seed=7)
+  # the obviously-correct twin: the same draws, one resample at a time
+  r, rs = np.random.default_rng(7), np.random.default_rng([7, 1])
+  seeds = rs.integers(0, 3, (400, 3))
+  scenes, frames = r.integers(0, 3, (400, 3)), r.integers(0, 4, (400, 3, 4))
+  diff = [np.asarray(x["AP"]) - np.asarray(y["AP"]) for x, y in zip(a[0], b[0])]
+  stats = [np.mean([np.mean([diff[j][scenes[k, i], frames[k, i, f]] for i in range(3) for f in range(4)])
+                    for j in seeds[k]]) for k in range(400)]
+  np.testing.assert_allclose((lo, hi), np.quantile(stats, [0.025, 0.975]), rtol=1e-12)
+  assert d == pytest.approx(np.mean(diff))
+  _, ilo, ihi = difference_interval(a, b, samples=400, seed=7)
+  assert hi - lo > 3 * (ihi - ilo)  # the images alone cannot see the trainings' spread
+  with pytest.raises(ValueError, match="different numbers of seeds"):
+    seed_difference_interval(a, [b[0][:2]])
+
+
 def test_the_paired_difference_script_splits_labels_holding_equals_and_filters_rows():
   import importlib.util
   from pathlib import Path
@@ -82,6 +118,20 @@ def test_the_paired_difference_script_pairs_the_same_trials_across_workdirs(tmp_
   with pytest.raises(SystemExit, match="no trial matches"):
     script.main([str(tmp_path / "released"), str(tmp_path / "paper"), "--axis", "workdir",
                  "--pair", "released=paper", "--where-b", "model=z2"])
+  # --over-seeds: a second seed on both sides, each seed's difference, and a refusal to pair
+  # rows with other seeds
+  for name, shift in (("paper", 0.0), ("released", -4.0)):
+    trial = {"labels": {"camera": "realsense", "model": "iid", "seed": "1"},
+             "images": {s: _table(base + shift, frames=(0, 8, 16, 24)) for s in ("seen", "similar", "novel")}}
+    (tmp_path / name / "trials" / "t1").mkdir()
+    (tmp_path / name / "trials" / "t1" / "result.json").write_text(json.dumps(trial))
+  assert script.main([str(tmp_path / "released"), str(tmp_path / "paper"), "--axis", "workdir",
+                      "--pair", "released=paper", "--over-seeds"]) == 0
+  row = capsys.readouterr().out.strip().splitlines()[-1]
+  assert row.startswith("| realsense | released | paper | 0,1; 0,1 | -3.0 | [-3.0, -3.0] | -2.0, -4.0 | [-4.0, ")
+  with pytest.raises(SystemExit, match="each seed pairs with the same seed"):
+    script.main([str(tmp_path / "released"), str(tmp_path / "paper"), "--axis", "workdir",
+                 "--pair", "released=paper", "--over-seeds", "--where-b", "seed=0"])
 
 
 def test_the_outcomes_script_weights_shares_by_grasps_and_groups_by_several_labels(tmp_path, capsys):

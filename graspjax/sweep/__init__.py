@@ -17,7 +17,8 @@ Study files (``experiments/configs/study_*.py``) import their types from here.
 
 from graspjax.sweep.noise import DepthNoise, add_depth_noise, write_noisy_copy
 from graspjax.sweep.results import (bootstrap_interval, default_workdir, difference_interval,
-                                    markdown_table, results_to_records, write_study_results)
+                                    markdown_table, results_to_records, seed_difference_interval,
+                                    write_study_results)
 from graspjax.sweep.runner import Sweep, TrialJob, run_stage
 from graspjax.sweep.schema import (METRICS, SPLITS, Axis, AxisValue, ExperimentConfig, PlotSpec,
                                        ResolvedTrial, StudyConfig, SweepError, TableSpec, Trial,
@@ -34,5 +35,6 @@ __all__ = [
   "Sweep", "SweepError", "TableSpec", "TablesStage", "TrainStage", "Trial", "TrialJob", "TrialPlan",
   "add_depth_noise", "apply_experiment_overrides", "bootstrap_interval", "default_workdir",
   "difference_interval", "expand_trials", "load_study", "markdown_table", "plan_trial",
-  "resolve_noise", "results_to_records", "run_stage", "write_noisy_copy", "write_study_results",
+  "resolve_noise", "results_to_records", "run_stage", "seed_difference_interval", "write_noisy_copy",
+  "write_study_results",
 ]

@@ -91,6 +91,56 @@ def difference_interval(groups_a: list[list[dict]], groups_b: list[list[dict]], 
   return point / len(groups_a), float(lo), float(hi)
 
 
+def seed_difference_interval(groups_a: list[list[dict]], groups_b: list[list[dict]], metric: str = "AP",
+                             level: float = 0.95, samples: int = BOOTSTRAP_SAMPLES,
+                             seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+  """:func:`difference_interval` with the trainings resampled too: a two-level paired bootstrap.
+
+  ``groups_a[i][j]`` and ``groups_b[i][j]`` are split ``i`` of the same training seed ``j`` of
+  rows A and B (so every group holds one table per seed, in one seed order). One resample
+  draws seeds with replacement (one draw for all splits and both rows), then scenes and
+  frames as :func:`difference_interval` does (the same image draws, so with identical seeds
+  the two functions agree), and takes the mean over the drawn seeds of each seed's
+  difference. The interval then covers how much another set of trainings could move the
+  difference, which an image-only interval over a few seeds does not. With n seeds the
+  bootstrap's seed-level variance is (n - 1) / n of the seeds' sample variance, so with 3
+  seeds this interval is still narrower than a t interval over the per-seed differences.
+
+  Returns ``(mean(a) - mean(b), lo, hi)``. Raises ValueError when the rows were scored on
+  different images or hold different numbers of seeds.
+  """
+  import numpy as np  # noqa: PLC0415
+
+  if len(groups_a) != len(groups_b):
+    raise ValueError(f"seed_difference_interval: {len(groups_a)} vs {len(groups_b)} splits")
+  n_seeds = {len(g) for g in list(groups_a) + list(groups_b)}
+  if len(n_seeds) != 1:
+    raise ValueError(f"seed_difference_interval: rows hold different numbers of seeds {sorted(n_seeds)} "
+                     "(each seed of row A pairs with the same seed of row B)")
+  (n_seeds,) = n_seeds
+  rng = np.random.default_rng(seed)
+  seed_draw = np.random.default_rng([seed, 1]).integers(0, n_seeds, (samples, n_seeds))
+  stats = np.zeros(samples)
+  point = 0.0
+  for ga, gb in zip(groups_a, groups_b):
+    ref = ga[0]
+    for g in list(ga[1:]) + list(gb):
+      if g["scenes"] != ref["scenes"] or g["frames"] != ref["frames"]:
+        raise ValueError("seed_difference_interval: the cells were scored on different images "
+                         f"({ref['scenes']} x {len(ref['frames'])} vs {g['scenes']} x {len(g['frames'])})")
+    diff = (np.asarray([g[metric] for g in ga], np.float64)
+            - np.asarray([g[metric] for g in gb], np.float64))  # (seeds, scenes, frames)
+    point += float(diff.mean())
+    _, n_s, n_f = diff.shape
+    scenes = rng.integers(0, n_s, (samples, n_s))
+    frames = rng.integers(0, n_f, (samples, n_s, n_f))
+    per_seed = diff[:, scenes[..., None], frames].mean((2, 3))  # (seeds, samples)
+    stats += per_seed[seed_draw, np.arange(samples)[:, None]].mean(1)
+  stats /= len(groups_a)
+  lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
+  return point / len(groups_a), float(lo), float(hi)
+
+
 def results_to_records(results: list[dict]) -> list[dict]:
   """Per-trial results -> flat records ``{trial, <axis>: label, split, AP, AP0.8, AP0.4}``
   with a ``mean`` split (mean over the trial's splits) added per trial. Trials scored with
