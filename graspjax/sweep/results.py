@@ -23,6 +23,21 @@ BOOTSTRAP_SAMPLES = 2000
 BOOTSTRAP_SEED = 0
 
 
+def _check_same_images(fn: str, tables: list[dict], what: str) -> None:
+  """Raise ValueError unless every per-image table covers the first one's scenes and frames."""
+  ref = tables[0]
+  for g in tables[1:]:
+    if g["scenes"] != ref["scenes"] or g["frames"] != ref["frames"]:
+      raise ValueError(f"{fn}: {what} were scored on different images "
+                       f"({ref['scenes']} x {len(ref['frames'])} vs {g['scenes']} x {len(g['frames'])})")
+
+
+def _image_draws(rng, n_scenes: int, n_frames: int, samples: int):
+  """One bootstrap's draws: scenes with replacement, then frames within each drawn scene."""
+  return (rng.integers(0, n_scenes, (samples, n_scenes)),
+          rng.integers(0, n_frames, (samples, n_scenes, n_frames)))
+
+
 def bootstrap_interval(groups: list[list[dict]], metric: str = "AP", level: float = 0.95,
                        samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
   """A percentile bootstrap interval of a mean AP over test scenes and frames.
@@ -40,15 +55,9 @@ def bootstrap_interval(groups: list[list[dict]], metric: str = "AP", level: floa
   rng = np.random.default_rng(seed)
   stats = np.zeros(samples)
   for group in groups:
-    ref = group[0]
-    for g in group[1:]:
-      if g["scenes"] != ref["scenes"] or g["frames"] != ref["frames"]:
-        raise ValueError("bootstrap_interval: trials of one cell were scored on different images "
-                         f"({ref['scenes']} x {len(ref['frames'])} vs {g['scenes']} x {len(g['frames'])})")
+    _check_same_images("bootstrap_interval", group, "trials of one cell")
     values = np.asarray([g[metric] for g in group], np.float64).mean(0)  # (scenes, frames)
-    n_s, n_f = values.shape
-    scenes = rng.integers(0, n_s, (samples, n_s))
-    frames = rng.integers(0, n_f, (samples, n_s, n_f))
+    scenes, frames = _image_draws(rng, *values.shape, samples)
     stats += values[scenes[..., None], frames].mean((1, 2))
   stats /= len(groups)
   lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
@@ -74,17 +83,11 @@ def difference_interval(groups_a: list[list[dict]], groups_b: list[list[dict]], 
   stats = np.zeros(samples)
   point = 0.0
   for ga, gb in zip(groups_a, groups_b):
-    ref = ga[0]
-    for g in list(ga[1:]) + list(gb):
-      if g["scenes"] != ref["scenes"] or g["frames"] != ref["frames"]:
-        raise ValueError("difference_interval: the cells were scored on different images "
-                         f"({ref['scenes']} x {len(ref['frames'])} vs {g['scenes']} x {len(g['frames'])})")
+    _check_same_images("difference_interval", list(ga) + list(gb), "the cells")
     diff = (np.asarray([g[metric] for g in ga], np.float64).mean(0)
             - np.asarray([g[metric] for g in gb], np.float64).mean(0))  # (scenes, frames)
     point += float(diff.mean())
-    n_s, n_f = diff.shape
-    scenes = rng.integers(0, n_s, (samples, n_s))
-    frames = rng.integers(0, n_f, (samples, n_s, n_f))
+    scenes, frames = _image_draws(rng, *diff.shape, samples)
     stats += diff[scenes[..., None], frames].mean((1, 2))
   stats /= len(groups_a)
   lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
@@ -123,17 +126,11 @@ def seed_difference_interval(groups_a: list[list[dict]], groups_b: list[list[dic
   stats = np.zeros(samples)
   point = 0.0
   for ga, gb in zip(groups_a, groups_b):
-    ref = ga[0]
-    for g in list(ga[1:]) + list(gb):
-      if g["scenes"] != ref["scenes"] or g["frames"] != ref["frames"]:
-        raise ValueError("seed_difference_interval: the cells were scored on different images "
-                         f"({ref['scenes']} x {len(ref['frames'])} vs {g['scenes']} x {len(g['frames'])})")
+    _check_same_images("seed_difference_interval", list(ga) + list(gb), "the cells")
     diff = (np.asarray([g[metric] for g in ga], np.float64)
             - np.asarray([g[metric] for g in gb], np.float64))  # (seeds, scenes, frames)
     point += float(diff.mean())
-    _, n_s, n_f = diff.shape
-    scenes = rng.integers(0, n_s, (samples, n_s))
-    frames = rng.integers(0, n_f, (samples, n_s, n_f))
+    scenes, frames = _image_draws(rng, *diff.shape[1:], samples)
     per_seed = diff[:, scenes[..., None], frames].mean((2, 3))  # (seeds, samples)
     stats += per_seed[seed_draw, np.arange(samples)[:, None]].mean(1)
   stats /= len(groups_a)
