@@ -34,10 +34,17 @@ echo; echo "## outcomes"
 $OC $R/nd_kinect $R/nd_kinect_released $R/nd_kinect_w010 --axis workdir,model,where $S
 echo; $OC $R/nd_kinect $R/nd_kinect_released $R/nd_kinect_w010 --axis workdir,model,where,seed $S
 } > $OUT/noise_decomposition_kinect_pairs.md 2>&1
-{ echo "# Friction"
-  $PD $R/friction --axis friction --pair 0.8=0.4 --pair 0.4=0.2 --pair 0.8=0.2 --over-seeds
-  for s in 0 1 2; do echo "seed $s"; $PD $R/friction --axis friction --pair 0.8=0.4 --pair 0.4=0.2 --pair 0.8=0.2 --where seed=$s | tail -3; done
-  echo; $OC $R/friction --axis friction $S --heldout; echo; $OC $R/friction --axis friction,seed $S --heldout; } > $OUT/friction_pairs.md 2>&1
+{ echo "# Friction, realsense (0.2 has seed 0 only: its pairs are seed 0's)"
+  $PD $R/friction --axis friction --pair 0.8=0.4 --over-seeds
+  for s in 0 1 2; do $PD $R/friction --axis friction --pair 0.8=0.4 --where seed=$s | tail -1; done
+  $PD $R/friction --axis friction --pair 0.4=0.2 --pair 0.8=0.2 --where seed=0 | tail -2
+  echo; $OC $R/friction --axis friction $S --heldout; echo; $OC $R/friction --axis friction,seed $S --heldout
+  if [ -d $R/friction_kinect/trials ]; then
+    echo; echo "# Friction, kinect (--set train_camera=kinect --set test_camera=kinect)"
+    $PD $R/friction_kinect --axis friction --pair 0.8=0.4 --over-seeds
+    for s in 0 1; do $PD $R/friction_kinect --axis friction --pair 0.8=0.4 --where seed=$s | tail -1; done
+    echo; $OC $R/friction_kinect --axis friction $S --heldout; echo; $OC $R/friction_kinect --axis friction,seed $S --heldout
+  fi; } > $OUT/friction_pairs.md 2>&1
 # sessions 9-10's three-seed pairs again, with the interval that resamples the seeds too
 { echo "# Three-seed pairs of sessions 9-10, seeds resampled as well as images (--over-seeds)"
   $PD $R/loss --axis loss --pair bce=l2 --pair bce=focal --pair focal=l2 --over-seeds
@@ -50,7 +57,7 @@ echo; $OC $R/nd_kinect $R/nd_kinect_released $R/nd_kinect_w010 --axis workdir,mo
   fas_minus_clean nd_realsense nd_realsense_released nd_realsense_w010
   between_searches realsense
 } > $OUT/seed_intervals.md 2>&1
-for w in friction nd_kinect nd_kinect_released nd_kinect_w010; do
+for w in friction friction_kinect nd_kinect nd_kinect_released nd_kinect_w010; do
   [ -f $R/$w/results.md ] && mkdir -p $OUT/$w && cp $R/$w/results.md $R/$w/results.csv $OUT/$w/
 done
 echo report written
