@@ -42,7 +42,7 @@ echo; $OC $R/nd_kinect $R/nd_kinect_released $R/nd_kinect_w010 --axis workdir,mo
   if [ -d $R/friction_kinect/trials ]; then
     echo; echo "# Friction, kinect (--set train_camera=kinect --set test_camera=kinect)"
     $PD $R/friction_kinect --axis friction --pair 0.8=0.4 --over-seeds
-    for s in 0 1; do $PD $R/friction_kinect --axis friction --pair 0.8=0.4 --where seed=$s | tail -1; done
+    for s in 0 1 2; do $PD $R/friction_kinect --axis friction --pair 0.8=0.4 --where seed=$s | tail -1; done
     echo; $OC $R/friction_kinect --axis friction $S --heldout; echo; $OC $R/friction_kinect --axis friction,seed $S --heldout
   fi; } > $OUT/friction_pairs.md 2>&1
 # sessions 9-10's three-seed pairs again, with the interval that resamples the seeds too
