@@ -33,6 +33,10 @@ the seeds too (graspjax.sweep.results.seed_difference_interval; rows A and B nee
 seeds), for how much another set of trainings could move it:
 
   python experiments/paired_difference.py runs/loss --axis loss --pair bce=focal --over-seeds
+
+``--scenes 104-107,134-137,164-167`` keeps only those test scenes (ids and ranges; every
+split must keep one), e.g. the scenes a ``test_dataset`` added, to see whether a difference
+repeats on scenes it was not first measured on.
 """
 
 from __future__ import annotations
@@ -71,6 +75,33 @@ def select(trials: list[dict], where: list[str]) -> list[dict]:
   if not trials:
     raise SystemExit(f"--where {where}: no trial matches")
   return trials
+
+
+def parse_scenes(text: str) -> set[int]:
+  """``"104-107,134"`` -> {104, 105, 106, 107, 134}."""
+  out: set[int] = set()
+  for part in filter(None, (p.strip() for p in text.split(","))):
+    lo, _, hi = part.partition("-")
+    try:
+      out.update(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+      raise SystemExit(f"--scenes {text!r}: expected scene ids and ranges such as 104-107,134") from None
+  return out
+
+
+def keep_scenes(trials: list[dict], scenes: set[int]) -> list[dict]:
+  """The trials with only the per-image rows of ``scenes`` (every split keeps at least one)."""
+  out = []
+  for t in trials:
+    images = {}
+    for split, block in (t.get("images") or {}).items():
+      rows = [i for i, s in enumerate(block["scenes"]) if s in scenes]
+      if not rows:
+        raise SystemExit(f"--scenes: trial {t['trial']!r} has no scene of {sorted(scenes)} in split "
+                         f"{split} (it has {block['scenes']})")
+      images[split] = {k: ([v[i] for i in rows] if k != "frames" else v) for k, v in block.items()}
+    out.append({**t, "images": images})
+  return out
 
 
 def groups(trials, axis: str, value: str, camera: str, metric: str):
@@ -120,10 +151,14 @@ def main(argv=None) -> int:
   ap.add_argument("--axis", default="variant")
   ap.add_argument("--pair", action="append", required=True, metavar="A=B")
   ap.add_argument("--metric", default="AP")
+  ap.add_argument("--scenes", default="", metavar="IDS",
+                  help="keep only these test scenes, e.g. 104-107,134-137 (default: all)")
   ap.add_argument("--over-seeds", action="store_true",
                   help="add each seed's difference and an interval that resamples the seeds too")
   args = ap.parse_args(argv)
   trials = select([t for w in args.workdir for t in load_trials(w)], args.where)
+  if args.scenes:
+    trials = keep_scenes(trials, parse_scenes(args.scenes))
   cameras = sorted({t["labels"].get("camera") for t in trials}, key=str)
   extra = " per seed | 95% interval, seeds resampled |" if args.over_seeds else ""
   print(f"| camera | A | B | seeds (A; B) | mean {args.metric} A - B | 95% interval |{extra}")

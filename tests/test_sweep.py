@@ -749,3 +749,56 @@ def test_decomposition_keys_and_errors(tmp_path):
                            (("source=ggcnn", "noise_on=network", "test_depth_noise=0.01"), "runs no FAS")):
     with pytest.raises(S.SweepError, match=match):
       S.expand_trials(S.StudyConfig(name="t", trials=(S.Trial("a", overrides),)))
+
+
+def test_test_dataset_reuses_the_trainings_and_tests_on_its_scenes(fake):
+  """``test_dataset``: more test scenes without retraining; a config that differs in more
+  than the scene counts is refused."""
+  import shutil
+
+  import cv2
+
+  study = S.load_study(f"{fake['study']}:noise")
+  store, only = fake["tmp"] / "store", ["modality=rgb__noise=0", "modality=rgb__noise=0.01"]
+  first = S.Sweep(study, fake["tmp"] / "a", progress=False, only=only, stages=store).run()
+  n = len(_calls(fake["calls"]))
+  # the same objects, one more seen scene (its depth differs, so the fake metric moves)
+  more = fake["tmp"] / "more"
+  shutil.copytree(fake["tmp"] / "dataset", more)
+  d = more / "scenes" / "scene_0101" / "realsense" / "depth"
+  d.mkdir(parents=True)
+  cv2.imwrite(str(d / "0000.png"), np.full((6, 8), 500, np.uint16))
+  sweep = S.Sweep(study, fake["tmp"] / "b", [f"test_dataset={more}"], progress=False, only=only,
+                  stages=store)
+  plans = sweep.plan(build=False)
+  base = S.Sweep(study, fake["tmp"] / "a", progress=False, only=only, stages=store).plan(build=False)
+  assert [p.train.key for p in plans] == [p.train.key for p in base]      # the same trainings
+  assert all(p.dump.key != q.dump.key for p, q in zip(plans, base))
+  assert plans[1].noisy.dataset.path == str(more) and plans[1].evaluation.dataset.path == str(more)
+  second = sweep.run()
+  new = _calls(fake["calls"])[n:]
+  assert sorted(c["kind"] for c in new) == ["dump", "dump", "evaluate", "evaluate"]
+  assert all(c["scenes"] == [100, 101, 160] for c in new)            # splits seen, novel
+  assert {r["trial"] for r in second} == {r["trial"] for r in first}
+  # noise still reaches the test dataset's dump (the fake metric falls with it)
+  by = {r["trial"]: r["metrics"]["seen"]["AP"] for r in second}
+  assert by["modality=rgb__noise=0"] > by["modality=rgb__noise=0.01"]
+  # a missing test dataset is never built
+  with pytest.raises(S.SweepError, match="test_dataset .*nope does not exist"):
+    S.Sweep(study, fake["tmp"] / "c", [f"test_dataset={fake['tmp'] / 'nope'}"], progress=False,
+            only=only, stages=store).plan(build=False)
+  # synthetic datasets: only the scene counts (and the name) may differ
+  meta = {"config": {"name": "small", "image_wh": [320, 180], "train_scenes": 16,
+                     "test_seen_scenes": 4}, "seed": 0}
+  (fake["tmp"] / "dataset" / "dataset.json").write_text(json.dumps(meta))
+  (more / "dataset.json").write_text(json.dumps(
+    {**meta, "config": {**meta["config"], "name": "x", "train_scenes": 0, "test_seen_scenes": 8}}))
+  ref, test = S.DatasetRef(str(fake["tmp"] / "dataset"), "a"), S.DatasetRef(str(more), "b")
+  S.check_test_dataset(ref, test)
+  (more / "dataset.json").write_text(json.dumps(
+    {**meta, "seed": 1, "config": {**meta["config"], "image_wh": [160, 90]}}))
+  with pytest.raises(S.SweepError, match=r"config differs from .* in \['seed', 'image_wh'\]"):
+    S.check_test_dataset(ref, test)
+  (more / "dataset.json").unlink()
+  with pytest.raises(S.SweepError, match="is synthetic"):
+    S.check_test_dataset(ref, test)

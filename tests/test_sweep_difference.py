@@ -134,6 +134,37 @@ def test_the_paired_difference_script_pairs_the_same_trials_across_workdirs(tmp_
                  "--pair", "released=paper", "--over-seeds", "--where-b", "seed=0"])
 
 
+def test_the_paired_difference_script_keeps_only_the_scenes_asked_for(tmp_path, capsys):
+  import importlib.util
+  import json
+  from pathlib import Path
+
+  spec = importlib.util.spec_from_file_location(
+    "paired_difference", Path(__file__).resolve().parents[1] / "experiments" / "paired_difference.py")
+  script = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(script)
+  assert script.parse_scenes("104-106, 134") == {104, 105, 106, 134}
+  with pytest.raises(SystemExit, match="expected scene ids and ranges"):
+    script.parse_scenes("104-x")
+  base = np.random.default_rng(5).uniform(0, 40, (3, 4))
+  gain = np.zeros((3, 4))
+  gain[1] = 6.0  # row A gains on its second scene of every split only
+  for name, shift in (("a", gain), ("b", 0.0)):
+    trial = {"trial": name, "labels": {"camera": "realsense", "seed": "0"},
+             "images": {s: _table(base + shift, scenes=(lo, lo + 1, lo + 2))
+                        for s, lo in (("seen", 100), ("similar", 130), ("novel", 160))}}
+    (tmp_path / name / "trials" / "t").mkdir(parents=True)
+    (tmp_path / name / "trials" / "t" / "result.json").write_text(json.dumps(trial))
+  run = lambda *extra: (script.main([str(tmp_path / "a"), str(tmp_path / "b"), "--axis", "workdir",  # noqa: E731
+                                     "--pair", "a=b", *extra]),
+                        capsys.readouterr().out.strip().splitlines()[-1])
+  assert run()[1].startswith("| realsense | a | b | 0; 0 | +2.0 |")
+  assert run("--scenes", "101,131,161")[1] == "| realsense | a | b | 0; 0 | +6.0 | [+6.0, +6.0] |"
+  assert run("--scenes", "100,102,130,132,160,162")[1] == "| realsense | a | b | 0; 0 | +0.0 | [+0.0, +0.0] |"
+  with pytest.raises(SystemExit, match="no scene of .* in split similar"):
+    run("--scenes", "100-102")
+
+
 def test_the_outcomes_script_weights_shares_by_grasps_and_groups_by_several_labels(tmp_path, capsys):
   import importlib.util
   import json

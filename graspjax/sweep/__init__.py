@@ -26,14 +26,15 @@ from graspjax.sweep.schema import (METRICS, SPLITS, Axis, AxisValue, ExperimentC
                                        resolve_noise)
 from graspjax.sweep.stages import (Context, DatasetRef, DumpStage, EvaluateStage, Library,
                                        NoisyStage, Stage, TablesStage, TrainStage, TrialPlan,
-                                       plan_trial)
+                                       check_test_dataset, plan_trial)
 
 __all__ = [
   "METRICS", "SPLITS", "Axis", "AxisValue", "Context", "DatasetRef", "DepthNoise", "DumpStage",
   "EvaluateStage",
   "ExperimentConfig", "Library", "NoisyStage", "PlotSpec", "ResolvedTrial", "Stage", "StudyConfig",
   "Sweep", "SweepError", "TableSpec", "TablesStage", "TrainStage", "Trial", "TrialJob", "TrialPlan",
-  "add_depth_noise", "apply_experiment_overrides", "bootstrap_interval", "default_workdir",
+  "add_depth_noise", "apply_experiment_overrides", "bootstrap_interval", "check_test_dataset",
+  "default_workdir",
   "difference_interval", "expand_trials", "load_study", "markdown_table", "plan_trial",
   "resolve_noise", "results_to_records", "run_stage", "seed_difference_interval", "write_noisy_copy",
   "write_study_results",

@@ -215,10 +215,25 @@ class Sweep:
       self.datasets[key] = DatasetRef(str(path), keys_lib.dataset_digest(path))
     return self.datasets
 
+  def test_dataset(self, trial: ResolvedTrial) -> DatasetRef | None:
+    """The trial's ``test_dataset`` (None: it tests on ``dataset``); it is never built."""
+    path = trial.experiment.test_dataset
+    if not path:
+      return None
+    key = ("test_dataset", path)
+    if key not in self.datasets:
+      if not Path(path).is_dir():
+        raise SweepError(f"trial {trial.name!r}: test_dataset {path} does not exist (it is never "
+                         f"built: make it, e.g. `graspjax make-dataset --preset small --out {path} "
+                         f"--set train_scenes=0 --set test_seen_scenes=8 ...`)")
+      self.datasets[key] = DatasetRef(str(path), keys_lib.dataset_digest(path))
+    return self.datasets[key]
+
   def plan(self, build: bool = True, engine=None) -> list[TrialPlan]:
     """The trials' stages (materialises the datasets first; ``build=False`` only digests)."""
     datasets = self.materialise_datasets(build, engine)
-    self.plans = [plan_trial(t, datasets[self._dataset_key(t)]) for t in self.trials]
+    self.plans = [plan_trial(t, datasets[self._dataset_key(t)], self.test_dataset(t))
+                  for t in self.trials]
     return self.plans
 
   def jobs(self) -> list[TrialJob]:

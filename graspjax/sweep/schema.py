@@ -49,6 +49,12 @@ class ExperimentConfig:
   """Seed passed to ``make-dataset`` when it builds the dataset."""
   dataset_set: tuple[str, ...] = ()
   """Overrides of the preset's DatasetConfig when it is built (e.g. ``cameras=['realsense']``)."""
+  test_dataset: str = ""
+  """Dataset whose test scenes are dumped and evaluated ('' = ``dataset``); models still train
+  on ``dataset``, so more test scenes need no retraining. It must exist. A synthetic one
+  must come from the same config and seed as ``dataset`` except for its scene counts
+  (``train_scenes``, ``test_*_scenes``): every draw is seeded per scene, so the objects and
+  the scenes both hold are identical (:func:`graspjax.sweep.stages.check_test_dataset`)."""
   train_config: str = "experiments/configs/train_small.py"
   """Train config file (``path.py`` or ``path.py:arg``; its ``get_config`` returns the
   TrainConfig the train stage resolves)."""

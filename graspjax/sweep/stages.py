@@ -14,6 +14,9 @@ FAS searches (``DumpStage.search_dataset``; None = the same). ``noise_on`` says 
 them is the noisy copy: ``both`` (network = noisy, no separate search dataset: the
 original study's stages and keys), ``network`` (network = noisy, search = clean) or
 ``fas`` (network = clean, search = noisy). The evaluation always reads the clean dataset.
+A trial's ``test_dataset`` (the same objects, other or more test scenes; see
+:func:`check_test_dataset`) takes ``dataset``'s place in every stage after training, so
+more test scenes reuse the trained models.
 
 Every stage holds resolved config dataclasses (a TrainConfig, a DumpConfig, an
 EvalConfig, ...), not command-line strings, and calls the library in process through a
@@ -345,19 +348,62 @@ def resolve_train_config(path: str, overrides) -> Any:
     raise SweepError(f"train config {path} with {list(overrides)}: {e}") from e
 
 
-def plan_trial(trial: ResolvedTrial, dataset: DatasetRef) -> TrialPlan:
-  """The stages of ``trial`` on the (materialised) ``dataset``; reads the train config file."""
+SCENE_COUNTS = ("train_scenes", "test_seen_scenes", "test_similar_scenes", "test_novel_scenes")
+"""The fields of a synthetic dataset's config that only say how many scenes it holds."""
+
+
+def check_test_dataset(dataset: DatasetRef, test: DatasetRef) -> None:
+  """Raise :class:`SweepError` unless ``test`` holds the objects ``dataset`` trains on.
+
+  Two synthetic datasets (``dataset.json``) must share their seed and every config field
+  but the scene counts (:data:`SCENE_COUNTS`; ``name`` is ignored too): every draw is
+  seeded per object and per scene, so their objects and their common scenes are then
+  identical. Two GraspNet-1Billion layouts must list the same object models."""
+  import json  # noqa: PLC0415
+
+  metas = [Path(d.path) / "dataset.json" for d in (dataset, test)]
+  if metas[0].is_file() != metas[1].is_file():
+    raise SweepError(f"test_dataset {test.path}: one of it and dataset {dataset.path} is synthetic "
+                     f"(dataset.json) and the other is not")
+  if metas[0].is_file():
+    have = [json.loads(m.read_text()) for m in metas]
+    cfgs = [{k: v for k, v in h.get("config", {}).items() if k not in SCENE_COUNTS + ("name",)}
+            for h in have]
+    fields = sorted(k for k in set(cfgs[0]) | set(cfgs[1]) if cfgs[0].get(k) != cfgs[1].get(k))
+    if have[0].get("seed") != have[1].get("seed"):
+      fields = ["seed"] + fields
+    if fields:
+      raise SweepError(f"{metas[1]}: config differs from {metas[0]} in {fields}; a test_dataset "
+                       f"may differ only in its scene counts {list(SCENE_COUNTS)}")
+    return
+  models = [sorted(p.name for p in (Path(d.path) / "models").glob("*")) for d in (dataset, test)]
+  if models[0] != models[1]:
+    raise SweepError(f"test_dataset {test.path}: its models/ differ from those of dataset {dataset.path}")
+
+
+def plan_trial(trial: ResolvedTrial, dataset: DatasetRef,
+               test_dataset: DatasetRef | None = None) -> TrialPlan:
+  """The stages of ``trial`` on the (materialised) ``dataset``; reads the train config file.
+
+  ``test_dataset`` (None: ``dataset``) is where the noisy copy, the dump, the evaluation
+  and the ground-truth source's test tables read; the train stage and its tables read
+  ``dataset`` (:func:`check_test_dataset` checks that both hold the same objects)."""
   from graspjax import inference  # noqa: PLC0415
   from graspjax.data.tables import TableConfig  # noqa: PLC0415
   from graspjax.evaluation.evaluator import EvalConfig  # noqa: PLC0415
 
   exp = trial.experiment
   where = f"trial {trial.name!r}"
+  test = dataset
+  if test_dataset is not None:
+    if test_dataset.digest is not None and dataset.digest is not None:
+      check_test_dataset(dataset, test_dataset)
+    test = test_dataset
   noisy = None
   noise = resolve_noise(exp, where)
   if noise is not None:
     iid = noise.kind == "iid"
-    noisy = NoisyStage(dataset, exp.test_camera, tuple(sorted(exp.splits)),
+    noisy = NoisyStage(test, exp.test_camera, tuple(sorted(exp.splits)),
                        noise.sigma if iid else 0.0, exp.noise_seed, exp.frames, exp.frame_stride,
                        noise=None if iid else noise)
   try:
@@ -367,10 +413,11 @@ def plan_trial(trial: ResolvedTrial, dataset: DatasetRef) -> TrialPlan:
     raise SweepError(f"{where}: {e}") from e
   tables: dict[str, TablesStage] = {}
 
-  def tables_for(camera: str) -> TablesStage:
-    if camera not in tables:
-      tables[camera] = TablesStage(dataset, camera, table_config)
-    return tables[camera]
+  def tables_for(camera: str, ds: DatasetRef = dataset) -> TablesStage:
+    key = camera if ds is dataset else f"{camera} (test_dataset)"
+    if key not in tables:
+      tables[key] = TablesStage(ds, camera, table_config)
+    return tables[key]
 
   trained = inference.trained(exp.source)
   needs_train_config = trained and not exp.checkpoint or (not trained and exp.candidates_like_train)
@@ -406,17 +453,17 @@ def plan_trial(trial: ResolvedTrial, dataset: DatasetRef) -> TrialPlan:
       image_wh=image_wh, seed=exp.seed, frames=exp.frames, frame_stride=exp.frame_stride)
   except config_lib.ConfigError as e:
     raise SweepError(f"{where}: dump settings: {e}") from e
-  network_input, search = dataset, None
+  network_input, search = test, None
   if noisy is not None:
     if exp.noise_on != "both" and exp.source not in inference.DETECTOR_SOURCES:
       raise SweepError(f"{where}: noise_on={exp.noise_on}: source {exp.source!r} runs no FAS")
-    network_input, search = {"both": (noisy, None), "network": (noisy, dataset),
-                             "fas": (dataset, noisy)}[exp.noise_on]
+    network_input, search = {"both": (noisy, None), "network": (noisy, test),
+                             "fas": (test, noisy)}[exp.noise_on]
   dump = DumpStage(network_input, splits, dump_config, model=train,
                    checkpoint=exp.checkpoint if trained else "",
-                   tables=tables_for(exp.test_camera) if exp.source == "gt" else None,
+                   tables=tables_for(exp.test_camera, test) if exp.source == "gt" else None,
                    search_dataset=search)
-  evaluation = EvaluateStage(dataset, dump, exp.test_camera, splits, eval_config, exp.frames,
+  evaluation = EvaluateStage(test, dump, exp.test_camera, splits, eval_config, exp.frames,
                              exp.frame_stride)
   return TrialPlan(trial, dataset, noisy, tables, train, dump, evaluation)
 
