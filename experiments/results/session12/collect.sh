@@ -9,7 +9,7 @@ for new in "$RUNS"/t8_*; do
   wd=${new##*/t8_}
   [ -d "$new/trials" ] || continue
   case $wd in friction*) study=study_ablation_friction;; visibility) study=study_ablation_visibility;;
-    loss) study=study_ablation_loss;; nd_*) study=study_noise_decomposition;; *) continue;; esac
+    loss) study=study_ablation_loss;; occlusion) study=study_occlusion;; nd_*) study=study_noise_decomposition;; *) continue;; esac
   extra=()
   case $wd in *_released) extra=(--set dump.search=released);; *_w010) extra=(--set "dump.fas.widths=[0.10]");; esac
   [ "$wd" = friction_kinect ] && extra+=(--set train_camera=kinect --set test_camera=kinect)

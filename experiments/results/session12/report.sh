@@ -31,6 +31,11 @@ claim "Label friction 0.8 - 0.4, realsense" friction 0.8=0.4 --axis friction
 claim "Label friction 0.8 - 0.4, kinect" friction_kinect 0.8=0.4 --axis friction
 claim "Label visibility filter on - off, realsense" visibility on=off --axis visibility
 for p in bce=focal focal=l2 bce=l2; do claim "AVH loss $p, realsense" loss $p --axis loss; done
+D="paper grid, no occlusion (default)"; W="width 0.10 m (released), no occlusion"
+for ab in "paper grid, t = 4 cm=$D" "$W=$D" "width 0.10 m (released), t = unbounded=$D" \
+          "width 0.10 m (released), t = unbounded=$W"; do
+  [ -d $R/t8_occlusion/trials ] && claim "occlusion, A=B: $ab (realsense)" occlusion "$ab" --axis fas
+done
 for mw in iid/clean iid/fas z2/fas correlated/fas holes/fas; do
   for ab in nd_realsense_released=nd_realsense nd_realsense_w010=nd_realsense \
             nd_realsense_released=nd_realsense_w010; do
@@ -59,8 +64,9 @@ for w in nd_kinect nd_kinect_released nd_kinect_w010; do
   done
 done
 echo; echo "## AP and outcomes per row, 8 test scenes per split"
-for w in friction friction_kinect visibility loss; do
-  [ -d $R/t8_$w/trials ] && { echo; $OC $R/t8_$w --axis ${w%_kinect} $S; }
+for w in friction friction_kinect visibility loss occlusion; do
+  a=${w%_kinect}; [ $w = occlusion ] && a=fas
+  [ -d $R/t8_$w/trials ] && { echo; $OC $R/t8_$w --axis $a $S; }
 done
 for c in realsense kinect; do
   wds=(); for w in nd_$c nd_${c}_released nd_${c}_w010; do [ -d $R/t8_$w/trials ] && wds+=($R/t8_$w); done
