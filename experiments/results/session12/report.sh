@@ -7,7 +7,7 @@ cd "$(dirname "$0")/../../.."
 PY=.venv/bin/python; R=${RUNS:-/work/runs}; OUT=experiments/results/session12; S=--stages=$R/stages
 PD="$PY experiments/paired_difference.py"; OC="$PY experiments/outcomes.py"
 NEW=104-107,134-137,164-167
-head() { echo "| test scenes | camera | A | B | seeds (A; B) | mean AP A - B | 95% interval | per seed | 95% interval, seeds resampled |"
+header() { echo "| test scenes | camera | A | B | seeds (A; B) | mean AP A - B | 95% interval | per seed | 95% interval, seeds resampled |"
          echo "|---|---|---|---|---|---|---|---|---|"; }
 rows() { # label, then paired_difference arguments
   local label=$1; shift
@@ -20,7 +20,7 @@ claim() { # title, old workdirs (comma-separated), the pair (A=B) on the old wor
   for w in ${old//,/ }; do new+=("$R/t8_$w"); done
   [[ " $* " == *" --axis workdir "* ]] && newpair="t8_${pair%%=*}=t8_${pair#*=}"
   local olds=(); for w in ${old//,/ }; do olds+=("$R/$w"); done
-  echo; echo "### $title"; head
+  echo; echo "### $title"; header
   rows "4 per split (as measured)" "${olds[@]}" --pair "$pair" "$@"
   rows "8 per split" "${new[@]}" --pair "$newpair" "$@"
   rows "the 4 new per split" "${new[@]}" --pair "$newpair" --scenes $NEW "$@"
