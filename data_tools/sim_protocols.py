@@ -25,11 +25,11 @@ the table's workspace (``|x|, |y| > workspace`` or below the table top) are remo
 ``lost`` and do not count as lifted.
 
 Detector sources: ``avn`` (a trained AVN, :func:`graspjax.inference.load_model`),
-``random`` (random orientations + FAS), a comparator of :data:`graspjax.models.PREDICTORS`
+``random`` (random orientations + FAS), a comparator of :data:`graspjax.registry.PREDICTORS`
 (``pointnet``, ``ggcnn``, ``chu``: its trained workdir, its own decoding; ``--set
 detector.KEY=VALUE`` goes to its config, e.g. Fang et al.'s collision detector), and
 ``gt``: the ground-truth AVH of the
-current poses, rasterised (:func:`graspjax.labels.rasterize_avh`) from each object's
+current poses, rasterised (:func:`graspjax.avn.labels.rasterize_avh`) from each object's
 grasp labels (``grasp_label/XXX_labels.npz``, ``0 < mu <= friction_threshold``, no
 self-collision) moved to where the object lies now. Scene-collision labels do not
 exist for a new arrangement, so none are applied: FAS's own collision test against
@@ -276,7 +276,7 @@ class _GroundTruthModel:
 
   def set_state(self, model_ids, poses, cam_to_world) -> None:
     """The objects (model ids, ``(O, 4, 4)`` model -> table) and the camera of the next frame."""
-    from graspjax import labels as labels_lib  # noqa: PLC0415
+    from graspjax.avn import labels as labels_lib  # noqa: PLC0415
     from graspjax.data import tables  # noqa: PLC0415
 
     labels = [self._label(int(m)) for m in model_ids]
@@ -291,7 +291,7 @@ class _GroundTruthModel:
   def predict_avh(self, rgb_n, depth_n, K_n):
     import jax.numpy as jnp  # noqa: PLC0415
 
-    from graspjax import labels as labels_lib  # noqa: PLC0415
+    from graspjax.avn import labels as labels_lib  # noqa: PLC0415
 
     lc = self.dump_config.labels
     return labels_lib.rasterize_avh(self.table, jnp.asarray(self.cam_to_world, jnp.float32),
@@ -319,7 +319,7 @@ class Detector:
 
   Args:
     source: ``avn`` | ``gt`` | ``random`` | a comparator of
-      :data:`graspjax.models.PREDICTORS`.
+      :data:`graspjax.registry.PREDICTORS`.
     dataset: the GraspNetDataset (``gt``: its grasp labels).
     camera: the dataset camera.
     checkpoint: ``avn`` or a comparator: the training workdir.
@@ -330,7 +330,8 @@ class Detector:
 
   def __init__(self, source: str, dataset, camera: str, checkpoint=None, overrides=(),
                image_wh=(384, 288)):
-    from graspjax import inference, models  # noqa: PLC0415
+    from graspjax import inference  # noqa: PLC0415
+    from graspjax import registry as models  # noqa: PLC0415
 
     sources = ("avn", "gt", "random", *sorted(models.PREDICTORS))
     if source not in sources:

@@ -14,7 +14,8 @@ import json
 import jax.numpy as jnp
 import numpy as np
 
-from graspjax import inference, losses
+from graspjax import inference
+from graspjax.avn import losses
 from graspjax.data import frames as frames_lib
 from graspjax.data.graspnet import GraspNetDataset
 

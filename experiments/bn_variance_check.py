@@ -4,7 +4,7 @@
 
 Runs experiments/benchmarks/train_torch.py's step comparison on the tiny preset at batch 2
 twice: with ``flax.linen.BatchNorm(use_fast_variance=True)`` (flax's default, E[x^2] -
-E[x]^2, used by graspjax.avn) and with the two-pass variance PyTorch computes. Prints the
+E[x]^2, used by graspjax.avn.network) and with the two-pass variance PyTorch computes. Prints the
 worst and median per-tensor relative gradient error of each against PyTorch. (Session 5:
 2.44% / 0.33% both ways, so the variance formula is not the cause.)
 """
@@ -22,7 +22,7 @@ import flax.linen as nn  # noqa: E402
 
 import train as train_bench  # noqa: E402
 import train_torch  # noqa: E402
-from graspjax import avn  # noqa: E402
+from graspjax.avn import network as avn  # noqa: E402
 from graspjax import config as config_lib  # noqa: E402
 
 _BN = nn.BatchNorm

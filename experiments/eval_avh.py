@@ -4,7 +4,7 @@
         [--dataset DIR] [--tables DIR] [--batches N] [--out avh_eval.json]
 
 Restores the run's latest checkpoint (``graspjax train`` workdir) and runs the same
-evaluation as training's periodic one (graspjax/train.py ``evaluate``: precision@k and
+evaluation as training's periodic one (graspjax/avn/trainer.py ``evaluate``: precision@k and
 recall@k over the grid cells that hold at least one positive class, and the chance
 precision of random classes in those cells) over every frame of each split, in order,
 with centred crops. Prints a Markdown table; ``--out`` also writes the numbers as JSON.
@@ -24,7 +24,7 @@ def evaluate_run(run: Path, splits, dataset: str = "", tables: str = "", batches
   """One summary dict per split (keys as in training's eval records, plus ``split``)."""
   import jax  # noqa: PLC0415
 
-  from graspjax import train  # noqa: PLC0415
+  from graspjax.avn import trainer as train  # noqa: PLC0415
   from graspjax.data import pipeline  # noqa: PLC0415
 
   config = train.load_run_config(run)

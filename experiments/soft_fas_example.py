@@ -1,15 +1,15 @@
 """Tutorial: differentiate a grasp search with respect to depth, pose and gripper.
 
-The Fast Analytic Search (graspjax.fas.fas) turns a candidate (contact point p, rotation
+The Fast Analytic Search (graspjax.search.fas.fas) turns a candidate (contact point p, rotation
 R) into a grasp by trying every (width, delta) on a grid and keeping the first one whose
 fingers and palm hold no depth point and whose grasp space holds enough. Its soft twin,
-graspjax.fas.soft_fas, replaces each point-in-box test by sigmoids of signed distances
+graspjax.search.soft.soft_fas, replaces each point-in-box test by sigmoids of signed distances
 (temperature tau, metres) and the "first feasible" choice by a softmax, so the
 feasibility, the expected width and the expected delta are smooth functions of
 
   * the depth image (every pixel),
   * the candidate's pose (p, R),
-  * the gripper's dimensions (graspjax.fas.GripperDims: finger width, jaw height, ...),
+  * the gripper's dimensions (graspjax.search.fas.GripperDims: finger width, jaw height, ...),
 
 and jax.grad goes through the whole search. This script builds a depth image of a box on
 a table, runs the hard and the soft search on one candidate, takes the three gradients,
@@ -33,7 +33,9 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from graspjax import fas, geometry  # noqa: E402
+from graspjax import geometry  # noqa: E402
+from graspjax.search import fas  # noqa: E402
+from graspjax.search import soft as soft_lib  # noqa: E402
 
 TAU, COUNT_TAU = 3e-3, 0.5  # soft temperatures: 3 mm on box faces, half a point on counts
 
@@ -77,7 +79,7 @@ def main():
   assert bool(hard.valid[0]) and bool(hard.covered[0])
 
   print("2. soft FAS: the same search with sigmoids; it tends to the hard one as tau -> 0")
-  soft_jit = jax.jit(fas.soft_fas_candidate, static_argnums=4)
+  soft_jit = jax.jit(soft_lib.soft_fas_candidate, static_argnums=4)
   widths, deltas = fas.search_order(cfg)
   for tau, count_tau in ((TAU, COUNT_TAU), (1e-3, 0.1), (1e-5, 0.01)):
     s = soft_jit(jnp.asarray(depth), jnp.asarray(K), p, R, cfg, None, tau, count_tau)
@@ -92,7 +94,7 @@ def main():
 
   def search(depth, dp, dw, dims, config=cfg):
     """Soft FAS of the candidate moved by dp (m) and turned by the axis-angle dw (rad)."""
-    return fas.soft_fas_candidate(depth, jnp.asarray(K), p + dp, jax.scipy.linalg.expm(skew(dw)) @ R,
+    return soft_lib.soft_fas_candidate(depth, jnp.asarray(K), p + dp, jax.scipy.linalg.expm(skew(dw)) @ R,
                                   config, dims, TAU, COUNT_TAU, origin=(v0, u0))
 
   dims0 = fas.gripper_dims(cfg)
@@ -143,7 +145,7 @@ def main():
   v1, u1, _ = fas.window_origin(p_bad, R, jnp.asarray(K), depth.shape, cfg)
 
   def log_feas(dp):
-    return jnp.log(fas.soft_fas_candidate(d0, jnp.asarray(K), p_bad + dp, R, cfg, None, TAU, COUNT_TAU,
+    return jnp.log(soft_lib.soft_fas_candidate(d0, jnp.asarray(K), p_bad + dp, R, cfg, None, TAU, COUNT_TAU,
                                           origin=(v1, u1)).feasibility + 1e-12)
 
   step_fn = jax.jit(lambda dp: dp + 1e-4 * jnp.clip(jax.grad(log_feas)(dp), -50, 50))

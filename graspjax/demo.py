@@ -4,7 +4,7 @@ The demo is one study of :mod:`graspjax.sweep` (:func:`demo_study`), so a rerun 
 the same ``--out`` reuses every stage already done:
 
 1. build (or reuse) the ``tiny`` synthetic benchmark (what ``graspjax make-dataset`` does);
-2. train a small AVN on its RGB frames (:func:`graspjax.train.train`);
+2. train a small AVN on its RGB frames (:func:`graspjax.avn.trainer.train`);
 3. dump grasps for the test scenes (:func:`graspjax.inference.dump`) from three candidate
    sources: the AVN's AVH (AVN(RGB)+FAS), random orientations (Random+FAS) and the
    ground-truth AVH (GT-AVH+FAS, an orientation oracle);

@@ -13,7 +13,7 @@
 Candidate sources: ``avn`` (the Angle-View Net's AVH), ``gt`` (the ground-truth AVH
 rasterised from the per-scene grasp tables; only labelled pairs become candidates, see
 :data:`GT_MIN_SCORE`) and ``random`` (random orientations at random valid cells), each
-searched by the same FAS (:mod:`graspjax.detector`).
+searched by the same FAS (:mod:`graspjax.search.detector`).
 
 How a frame reaches the network and FAS (:class:`FrameConfig`, ``--set frame.KEY=VALUE``):
 the network sees the whole frame resized to its input size (aspect not kept, as the paper
@@ -21,7 +21,7 @@ does; ``frame.mode=crop``: the centred crop of its aspect ratio, as sessions 1-4
 :func:`graspjax.data.frames.network_frame`; FAS searches the same region of the frame at
 the frame's own resolution (``frame.fas_stride`` decimates it;
 :func:`graspjax.data.frames.search_frame`), with its window and point buffer scaled to that
-resolution's focal length (:func:`graspjax.fas.scale_to_focal`). ``frame.fas_input=network``
+resolution's focal length (:func:`graspjax.search.fas.scale_to_focal`). ``frame.fas_input=network``
 searches the network-resolution depth instead (sessions 1-4). Grasps are in the camera
 frame of the original image either way.
 """
@@ -37,12 +37,12 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from graspjax import config as config_lib
-from graspjax import detector
 from graspjax import grasps as grasps_lib
-from graspjax import labels as labels_lib
+from graspjax.avn import labels as labels_lib
 from graspjax.data import frames as frames_lib
 from graspjax.data.frames import InputError
 from graspjax.io import atomic_open
+from graspjax.search import detector
 
 GT_MIN_SCORE = 0.05
 """Default ``min_score`` of the gt source: ground-truth AVHs are 0 at unlabelled classes
@@ -54,8 +54,8 @@ DETECTOR_SOURCES = ("avn", "gt", "random")
 
 
 def sources() -> tuple[str, ...]:
-  """Every dump source: the detector's and the comparators' (:data:`graspjax.models.PREDICTORS`)."""
-  from graspjax import models  # noqa: PLC0415
+  """Every dump source: the detector's and the comparators' (:data:`graspjax.registry.PREDICTORS`)."""
+  from graspjax import registry as models  # noqa: PLC0415
 
   return DETECTOR_SOURCES + tuple(models.PREDICTORS)
 
@@ -78,8 +78,8 @@ class FrameConfig:
     fas_stride: with ``fas_input=frame``, search every ``fas_stride``-th pixel (point
       spacing ``z * fas_stride / f``; see :func:`graspjax.data.frames.search_frame`).
     fas_window: ``focal`` (default): ``fas.window`` and ``fas.max_points`` are sizes at
-      :data:`graspjax.fas.REFERENCE_FOCAL` and grow with the searched image's focal length
-      (:func:`graspjax.fas.scale_to_focal`); ``fixed``: used as given.
+      :data:`graspjax.search.fas.REFERENCE_FOCAL` and grow with the searched image's focal length
+      (:func:`graspjax.search.fas.scale_to_focal`); ``fixed``: used as given.
     gt_workspace_mask: USES GROUND TRUTH (off by default): candidates only at AVH cells
       where the frame's ground-truth segmentation (``label/NNNN.png``) shows an object, as
       the authors' released code restricts candidates to the workspace. Dataset dumps only
@@ -113,7 +113,7 @@ class DumpConfig:
 
   Attributes:
     source: ``avn`` | ``gt`` | ``random`` (the detector's candidates), or a comparator of
-      :data:`graspjax.models.PREDICTORS` (``pointnet``, ``ggcnn``, ``chu``).
+      :data:`graspjax.registry.PREDICTORS` (``pointnet``, ``ggcnn``, ``chu``).
     camera: ``kinect`` | ``realsense``.
     seed: seed of random candidates and tie breaks (per frame: folded with scene, frame).
     frames: only this many frames per scene, ``0, S, ..., (frames - 1) * S`` for
@@ -167,11 +167,11 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
 
   Args:
     source: ``avn`` | ``gt`` | ``random``.
-    model_config: the trained AVN's :class:`graspjax.train.TrainConfig` (``avn``: its
+    model_config: the trained AVN's :class:`graspjax.avn.trainer.TrainConfig` (``avn``: its
       image size, V and A are the dump's); None for gt / random.
     image_wh: network size of gt / random candidates (ignored with ``model_config``).
-    overrides: ``KEY=VALUE`` of :class:`graspjax.detector.DetectorConfig` fields;
-      ``labels.KEY=VALUE`` of the ground-truth AVH's :class:`graspjax.labels.LabelConfig`
+    overrides: ``KEY=VALUE`` of :class:`graspjax.search.detector.DetectorConfig` fields;
+      ``labels.KEY=VALUE`` of the ground-truth AVH's :class:`graspjax.avn.labels.LabelConfig`
       (``gt`` only); ``frame.KEY=VALUE`` of :class:`FrameConfig` (for ``avn``,
       ``frame.mode`` must be the model's).
 
@@ -221,10 +221,10 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
 
 
 def load_model(checkpoint: str | Path):
-  """The trained AVN of a ``graspjax train`` workdir (:class:`graspjax.train.InferenceModel`)."""
+  """The trained AVN of a ``graspjax train`` workdir (:class:`graspjax.avn.trainer.InferenceModel`)."""
   import json as json_lib  # noqa: PLC0415
 
-  from graspjax import train  # noqa: PLC0415
+  from graspjax.avn import trainer as train  # noqa: PLC0415
 
   try:
     return train.restore_for_inference(checkpoint)
@@ -252,13 +252,13 @@ def predict_frame(rgb, depth, K, config: DumpConfig, model=None, checkpoint=None
     rgb: uint8 ``(H, W, 3)``; depth: float32 ``(H, W)`` metres, 0 = invalid; K ``(3, 3)``
       (see :func:`graspjax.data.frames.check_frame`).
     config: ``source`` avn (needs ``model``), random, or a comparator (needs ``checkpoint``).
-    model: :class:`graspjax.train.InferenceModel` for ``avn``.
+    model: :class:`graspjax.avn.trainer.InferenceModel` for ``avn``.
   """
   import jax  # noqa: PLC0415
   import jax.numpy as jnp  # noqa: PLC0415
 
   if config.source not in DETECTOR_SOURCES:
-    from graspjax import models  # noqa: PLC0415
+    from graspjax import registry as models  # noqa: PLC0415
 
     predict = models.predictor(config.source, checkpoint, config.predictor_set)
     return np.asarray(predict(rgb, depth, np.asarray(K, np.float64)), np.float32).reshape(-1, 17)
@@ -296,8 +296,8 @@ def search_view(config: DumpConfig, depth, K, depth_n, K_n, image_wh=None):
 def search_config(config: DumpConfig, K_s, image_hw) -> detector.DetectorConfig:
   """Host side: the detector settings for a searched image of intrinsics ``K_s``: the
   window and buffer scaled to its focal length (``frame.fas_window=focal``), then
-  :func:`graspjax.detector.prepare_config`."""
-  from graspjax import fas  # noqa: PLC0415
+  :func:`graspjax.search.detector.prepare_config`."""
+  from graspjax.search import fas  # noqa: PLC0415
 
   det = config.detector
   if config.frame.fas_window == "focal":
@@ -307,7 +307,8 @@ def search_config(config: DumpConfig, K_s, image_hw) -> detector.DetectorConfig:
 
 def _avn_detect_impl(variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, cells, model_config,
                      loss_config, det):
-  from graspjax import avn, losses  # noqa: PLC0415
+  from graspjax.avn import losses  # noqa: PLC0415
+  from graspjax.avn import network as avn  # noqa: PLC0415
 
   logits = avn.apply(variables, {"rgb": rgb_n, "depth": depth_n, "K": K_n}, model_config, train=False)[0]
   return detector.detect(depth_s, K_s, losses.avh_scores(logits, loss_config), det, keys, cells)
@@ -321,10 +322,10 @@ def avn_detect(model, rgb_n, depth_n, K_n, depth_s, K_s, keys, det: detector.Det
   """AVN + detector of a batch in ONE jitted call (``graspjax dump`` and ``predict``).
 
   Args:
-    model: :class:`graspjax.train.InferenceModel`; rgb_n uint8 ``(B, h, w, 3)``, depth_n
+    model: :class:`graspjax.avn.trainer.InferenceModel`; rgb_n uint8 ``(B, h, w, 3)``, depth_n
       ``(B, h, w)`` and K_n ``(B, 3, 3)``: the network's view; depth_s ``(B, H, W)`` and
       K_s ``(B, 3, 3)``: the searched one; keys ``(B,)`` per-frame PRNG keys; cells:
-      optional bool ``(B, G_H, G_W)`` candidate cells (:func:`graspjax.detector.detect`).
+      optional bool ``(B, G_H, G_W)`` candidate cells (:func:`graspjax.search.detector.detect`).
 
   The AVH of a frame batched with others can differ from its AVH alone by float rounding
   of the batched convolutions (~2e-7, experiments/avn_batch_agreement.py), which can
@@ -413,7 +414,7 @@ class _GroundTruth:
 def workspace_cells(label, image_wh, mode: str, grid_hw) -> np.ndarray:
   """bool ``(G_H, G_W)``: the AVH cells whose region of the frame holds at least one
   object pixel of the segmentation ``label`` (``(H, W)`` ints, 0 = background), with the
-  pixel -> cell rule of :func:`graspjax.fas.cell_depths`."""
+  pixel -> cell rule of :func:`graspjax.search.fas.cell_depths`."""
   x0, y0, cw, ch = frames_lib.network_crop(label.shape, image_wh, mode)
   region = np.asarray(label)[y0:y0 + ch, x0:x0 + cw] > 0
   gh, gw = grid_hw
@@ -608,7 +609,7 @@ def _dump_comparator(ds, todo, total, out, config: DumpConfig, checkpoint, write
   """The dump loop of a comparator: its predictor sees each full-resolution frame."""
   from tqdm import tqdm  # noqa: PLC0415
 
-  from graspjax import models  # noqa: PLC0415
+  from graspjax import registry as models  # noqa: PLC0415
 
   predict = models.predictor(config.source, checkpoint, config.predictor_set)
   bar = tqdm(total=len(todo), disable=not progress, desc=f"dump {config.source}", unit="frame")

@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from graspjax import avn, geometry
+from graspjax import geometry
+from graspjax.avn import network as avn
 
 TINY = avn.AVNConfig(
   encoder="tiny", width=8, decoder_widths=(16, 8), num_views=3, num_angles=2, dtype="float32"

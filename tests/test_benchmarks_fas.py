@@ -17,8 +17,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "be
 
 import fas_numpy  # noqa: E402
 import released_fas as rf  # noqa: E402
-from graspjax import fas, geometry  # noqa: E402
 from test_fas_scenes import default_K, random_candidates, synthetic_frame  # noqa: E402
+
+from graspjax import geometry  # noqa: E402
+from graspjax.search import fas  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -72,7 +72,7 @@ def test_train_checks_the_workdir_before_writing(capsys, tmp_path):
   assert sorted(p.name for p in run.iterdir()) == ["notes.txt"]
   # a run of another config is refused, and its config.json is not rewritten
   from graspjax import config as config_lib
-  from graspjax import train
+  from graspjax.avn import trainer as train
 
   other = tmp_path / "other"
   other.mkdir()
@@ -191,7 +191,7 @@ def test_labels_build_never_replaces_tables_silently(capsys, tmp_path, tiny_data
 
 def test_numbers_nan_inf_and_friction_thresholds(capsys, tmp_path, tiny_dataset):
   from graspjax import config as config_lib
-  from graspjax import detector
+  from graspjax.search import detector
 
   cfg = config_lib.apply_overrides(detector.DetectorConfig(), ["fas.occlusion_thickness=inf"])
   assert cfg.fas.occlusion_thickness == float("inf")

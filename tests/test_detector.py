@@ -7,9 +7,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from test_fas_scenes import brute_force_fas, synthetic_frame
-from graspjax import detector, fas, geometry
+
+from graspjax import geometry
+from graspjax.search import detector, fas
 
 V, A = 10, 3
 GRID = (30, 40)

@@ -5,8 +5,8 @@ import json
 import cv2
 import numpy as np
 import pytest
-
 from test_fas_scenes import default_K, synthetic_frame
+
 from graspjax import cli, grasps
 
 FAST = ["--set", "top_n=64", "--set", "fas.window=64", "--set", "fas.max_points=1024",
@@ -172,8 +172,9 @@ def test_predict_and_dump_with_a_trained_avn(tmp_path):
   import jax  # noqa: PLC0415
   import jax.numpy as jnp  # noqa: PLC0415
 
-  from graspjax import detector, inference  # noqa: PLC0415
+  from graspjax import inference  # noqa: PLC0415
   from graspjax.data.graspnet import GraspNetDataset  # noqa: PLC0415
+  from graspjax.search import detector  # noqa: PLC0415
 
   model = inference.load_model(workdir)
   config = inference.resolve_dump_config("avn", "realsense", small[1::2], model_config=model.config)

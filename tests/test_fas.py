@@ -1,4 +1,4 @@
-"""Hard FAS (graspjax.fas) against the brute-force oracle over the full point cloud."""
+"""Hard FAS (graspjax.search.fas) against the brute-force oracle over the full point cloud."""
 
 import dataclasses
 
@@ -6,9 +6,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from test_fas_scenes import brute_force_fas, default_K, random_candidates, synthetic_frame
-from graspjax import fas, geometry
+
+from graspjax import geometry
+from graspjax.search import fas
 
 N_FRAMES = 4
 N_PER_FRAME = 300  # 1,200 candidates in all

@@ -18,10 +18,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from test_fas_scenes import default_K, random_candidates, synthetic_frame
+
 from graspjax import config as config_lib
-from graspjax import detector, fas
+from graspjax.search import detector, fas
+from graspjax.search import occlusion as occlusion_lib
+from graspjax.search import soft as soft_lib
 
 THICKNESSES = (0.01, 0.02, 0.04, math.inf)
 VOXEL = 1e-3  # m
@@ -123,7 +125,7 @@ def test_hidden_finger_behind_a_known_occluder():
   nothing feasible with t = inf."""
   depth, K, p, R = _block_scene()
   args = tuple(jnp.asarray(a) for a in (depth, K, p, R))
-  soft_fn = jax.jit(fas.soft_fas, static_argnums=4)
+  soft_fn = jax.jit(soft_lib.soft_fas, static_argnums=4)
   widths, deltas = fas.search_order(fas.FASConfig())
   expected = {0.0: 0.01, 0.01: 0.03, 0.02: 0.05, 0.04: 0.09, math.inf: None}
   for t, width in expected.items():
@@ -230,7 +232,7 @@ def test_segment_interval_matches_sampling():
   start = rng.uniform(-0.05, 0.05, (400, 3))
   direction = rng.normal(size=(400, 3))
   direction[np.arange(50), rng.integers(3, size=50)] = 0.0  # parallel to a slab
-  first, last = (np.asarray(a, np.float64) for a in fas.segment_interval(
+  first, last = (np.asarray(a, np.float64) for a in occlusion_lib.segment_interval(
     jnp.asarray(start, jnp.float32), jnp.asarray(direction, jnp.float32), jnp.asarray(lo, jnp.float32),
     jnp.asarray(hi, jnp.float32)))
   s = np.linspace(-0.2, 0.2, 4001)

@@ -133,7 +133,7 @@ def random_candidates(depth, K, n: int, seed: int, grid_hw=(30, 40), views: int 
   """
   import jax.numpy as jnp
 
-  from graspjax import fas
+  from graspjax.search import fas
 
   rng = np.random.default_rng(seed)
   cz = np.asarray(fas.cell_depths(jnp.asarray(depth), grid_hw, "median"))

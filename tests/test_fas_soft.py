@@ -6,9 +6,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from test_fas_scenes import random_candidates, synthetic_frame
-from graspjax import fas
+
+from graspjax.search import fas
+from graspjax.search import soft as soft_lib
 
 # a coarser grid than the default keeps the soft (transcendental-heavy) tests quick
 CONFIG = fas.FASConfig(widths=(0.02, 0.04, 0.06, 0.08, 0.1), deltas=(-0.01, 0.0, 0.01),
@@ -29,7 +30,7 @@ def test_soft_fas_agrees_with_hard_fas_as_tau_shrinks(scene):
   depth, K, pts, rot = scene
   hard = jax.jit(fas.fas_batched, static_argnames="config")(depth, K, pts, rot, config=CONFIG)
   hard = jax.tree.map(np.asarray, hard)
-  soft_fn = jax.jit(jax.vmap(fas.soft_fas, in_axes=(0, 0, 0, 0, None, None, None, None)),
+  soft_fn = jax.jit(jax.vmap(soft_lib.soft_fas, in_axes=(0, 0, 0, 0, None, None, None, None)),
                     static_argnums=4)
   widths, deltas = fas.search_order(CONFIG)
   cov = hard.covered
@@ -62,7 +63,7 @@ def test_soft_fas_gradients_match_finite_differences(scene):
   zero_dims = jax.tree.map(jnp.zeros_like, dims0)
 
   # candidates whose feasibility is neither ~0 nor ~1 have informative gradients
-  f_all = jax.jit(jax.vmap(lambda p, R: fas.soft_fas_candidate(
+  f_all = jax.jit(jax.vmap(lambda p, R: soft_lib.soft_fas_candidate(
     depth, K, p, R, CONFIG, dims0, tau, count_tau).feasibility))(pts, rot)
   picks = np.nonzero((np.asarray(f_all) > 0.05) & (np.asarray(f_all) < 0.95))[0][:3]
   assert len(picks) >= 3
@@ -71,7 +72,7 @@ def test_soft_fas_gradients_match_finite_differences(scene):
     d, dp, w, ddims = x
     Rw = jax.scipy.linalg.expm(_skew(w)) @ R
     dims = jax.tree.map(lambda a, b: a + b, dims0, ddims)
-    out = fas.soft_fas_candidate(d, K, p + dp, Rw, CONFIG, dims, tau, count_tau, origin=(v0, u0))
+    out = soft_lib.soft_fas_candidate(d, K, p + dp, Rw, CONFIG, dims, tau, count_tau, origin=(v0, u0))
     return jnp.stack([out.feasibility, out.width * 10, out.delta * 10])
 
   f_jit = jax.jit(f)
@@ -106,10 +107,10 @@ def test_soft_fas_gradients_match_finite_differences(scene):
 
 def test_soft_select_is_first_feasible_in_the_hard_limit():
   f = jnp.array([0.0, 1.0, 1.0, 0.0])
-  w, feas = fas.soft_select(jnp.log(jnp.clip(f, 1e-30, 1.0)))
+  w, feas = soft_lib.soft_select(jnp.log(jnp.clip(f, 1e-30, 1.0)))
   np.testing.assert_allclose(np.asarray(w), [0, 1, 0, 0], atol=1e-5)
   assert float(feas) == pytest.approx(1.0, abs=1e-5)
-  w, feas = fas.soft_select(jnp.log(jnp.array([0.5, 0.5])))
+  w, feas = soft_lib.soft_select(jnp.log(jnp.array([0.5, 0.5])))
   np.testing.assert_allclose(np.asarray(w), [2 / 3, 1 / 3], rtol=1e-5)
   assert float(feas) == pytest.approx(0.75, rel=1e-5)
 
@@ -125,7 +126,7 @@ def test_soft_occlusion_agrees_with_hard_occlusion_as_tau_shrinks(scene, thickne
   hard_fn = jax.jit(fas.fas_batched, static_argnames="config")
   hard = jax.tree.map(np.asarray, hard_fn(depth, K, pts, rot, config=cfg))
   plain = jax.tree.map(np.asarray, hard_fn(depth, K, pts, rot, config=CONFIG))
-  soft_fn = jax.jit(jax.vmap(fas.soft_fas, in_axes=(0, 0, 0, 0, None, None, None, None)), static_argnums=4)
+  soft_fn = jax.jit(jax.vmap(soft_lib.soft_fas, in_axes=(0, 0, 0, 0, None, None, None, None)), static_argnums=4)
   soft = jax.tree.map(np.asarray, soft_fn(depth, K, pts, rot, cfg, None, 1e-5, 0.01))
   widths, deltas = fas.search_order(cfg)
   cov = hard.covered & plain.covered
@@ -145,7 +146,7 @@ def test_soft_occlusion_gradients_match_finite_differences(scene):
   cfg = dataclasses.replace(CONFIG, occlusion_thickness=0.02)
   tau, count_tau = 3e-3, 0.5
   dims0 = fas.gripper_dims(cfg)
-  f_all = jax.jit(jax.vmap(lambda p, R: fas.soft_fas_candidate(
+  f_all = jax.jit(jax.vmap(lambda p, R: soft_lib.soft_fas_candidate(
     depth, K, p, R, cfg, dims0, tau, count_tau).feasibility))(pts, rot)
   picks = np.nonzero((np.asarray(f_all) > 0.05) & (np.asarray(f_all) < 0.95))[0][:2]
   assert len(picks) >= 2
@@ -154,7 +155,7 @@ def test_soft_occlusion_gradients_match_finite_differences(scene):
     d, dp, w, ddims = x
     Rw = jax.scipy.linalg.expm(_skew(w)) @ R
     dims = jax.tree.map(lambda a, b: a + b, dims0, ddims)
-    out = fas.soft_fas_candidate(d, K, p + dp, Rw, cfg, dims, tau, count_tau, origin=(v0, u0))
+    out = soft_lib.soft_fas_candidate(d, K, p + dp, Rw, cfg, dims, tau, count_tau, origin=(v0, u0))
     return jnp.stack([out.feasibility, out.width * 10, out.delta * 10])
 
   f_jit = jax.jit(f)

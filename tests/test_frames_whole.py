@@ -16,13 +16,14 @@ import types
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_fas_scenes import brute_force_fas, random_candidates, synthetic_frame
 
 from graspjax import config as config_lib
-from graspjax import detector, fas, geometry, inference
-from graspjax import labels as L
+from graspjax import geometry, inference
+from graspjax.avn import labels as L
 from graspjax.data import frames
 from graspjax.data.pipeline import PipelineConfig
-from test_fas_scenes import brute_force_fas, random_candidates, synthetic_frame
+from graspjax.search import detector, fas
 
 FRAME_WH = (320, 180)  # small's frames (16:9)
 NET_WH = (128, 96)  # small's network input (4:3)

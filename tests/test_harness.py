@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graspjax import cli, grasps, inference, models
+from graspjax import cli, grasps, inference
+from graspjax import registry as models
 from graspjax import sweep as S
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,11 +147,11 @@ def test_evaluate_spreads_scenes_over_processes_with_the_same_results(tmp_path, 
 def test_the_planar_avn_control_row_keeps_only_rectangle_classes():
   import jax
   import jax.numpy as jnp
-
-  from graspjax import detector, geometry
-  from graspjax.planar.rectangles import planar_view_mask
-
   from test_fas_scenes import synthetic_frame
+
+  from graspjax import geometry
+  from graspjax.planar.rectangles import planar_view_mask
+  from graspjax.search import detector
 
   depth, K, _ = synthetic_frame(0, hw=(96, 128))
   V, A = 20, 6

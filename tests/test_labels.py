@@ -6,10 +6,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_labels_loop import loop_avh_table
 
 from graspjax import geometry as geo
-from graspjax import labels as L
-from test_labels_loop import loop_avh_table
+from graspjax.avn import labels as L
 
 H, W = 48, 64
 GRID = (12, 16)

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_labels_loop import loop_avh
 
 from graspjax import geometry as geo
-from graspjax import labels as L
+from graspjax.avn import labels as L
 from graspjax.data import tables as T
-from test_labels_loop import loop_avh
 
 CAMERA = "kinect"
 SCENE = 3

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from graspjax import losses
+from graspjax.avn import losses
 
 
 def _slow(kind, x, t, m, pos_weight=1.0, gamma=2.0, alpha=0.25):

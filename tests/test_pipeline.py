@@ -6,13 +6,13 @@ import cv2
 import jax
 import numpy as np
 import pytest
-
-from graspjax import geometry as geo
-from graspjax import labels as L
-from graspjax.data import pipeline as P
-from graspjax.data import tables as T
 from test_labels_loop import loop_avh_table
 from test_labels_tables import make_scene, write_layout
+
+from graspjax import geometry as geo
+from graspjax.avn import labels as L
+from graspjax.data import pipeline as P
+from graspjax.data import tables as T
 
 SRC_WH = (160, 90)
 K_SRC = geo.intrinsics_matrix(79.0, 79.0, 79.5, 44.5)

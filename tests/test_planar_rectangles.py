@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from graspjax import geometry as geo
-from graspjax import labels as L
+from graspjax.avn import labels as L
 from graspjax.planar import rectangles as R
 
 K = np.array([[231.79, 0.0, 162.46], [0.0, 231.84, 87.03], [0.0, 0.0, 1.0]])

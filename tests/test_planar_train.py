@@ -10,13 +10,13 @@ import pytest
 
 from graspjax import config as config_lib
 from graspjax import geometry as geo
-from graspjax import labels as L
+from graspjax.avn import labels as L
+from graspjax.avn.trainer import OptimConfig
 from graspjax.data.pipeline import PipelineConfig
 from graspjax.grasps import validate_grasp_array
 from graspjax.planar import chu, ggcnn
-from graspjax.planar import train as T
+from graspjax.planar import trainer as T
 from graspjax.planar.rectangles import RectLabelConfig
-from graspjax.train import OptimConfig
 
 GG = T.GGCNNTrainConfig(
   model=ggcnn.GGCNNConfig(width_scale_px=40.0, target_window=21),

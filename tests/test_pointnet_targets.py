@@ -12,7 +12,7 @@ from graspjax.data.graspnet import GraspNetDataset
 from graspjax.pointnet import model as model_lib
 from graspjax.pointnet import ops
 from graspjax.pointnet import targets as T
-from graspjax.pointnet.train import crop_frames, target_scores
+from graspjax.pointnet.trainer import crop_frames, target_scores
 
 SA_POINTS = (256, 128, 64, 32)
 NUM_POINTS = 1024

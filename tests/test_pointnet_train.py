@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from graspjax import config as config_lib
+from graspjax.avn.trainer import OptimConfig
 from graspjax.data.graspnet import GraspNetDataset
-from graspjax.pointnet import train as T
+from graspjax.pointnet import trainer as T
 from graspjax.pointnet.model import PointNetConfig
 from graspjax.pointnet.targets import TargetConfig
-from graspjax.train import OptimConfig
 
 TEST_MODEL = PointNetConfig(
   num_points=512, sa_points=(128, 64, 32, 16), sa_samples=(8, 8, 8, 8),

@@ -1,4 +1,4 @@
-"""The released search (graspjax/released.py) against its slow numpy twin, the port of the
+"""The released search (graspjax/search/released.py) against its slow numpy twin, the port of the
 authors' code in experiments/benchmarks/released_fas.py, and the detector's switch."""
 
 import dataclasses
@@ -15,7 +15,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "be
 
 import released_fas as rf  # noqa: E402
 from test_fas_scenes import random_candidates, synthetic_frame  # noqa: E402
-from graspjax import cli, config as config_lib, detector, fas, grasps, released  # noqa: E402
+
+from graspjax import cli, grasps  # noqa: E402
+from graspjax import config as config_lib
+from graspjax.search import (
+  detector,  # noqa: E402
+  fas,  # noqa: E402
+  released,  # noqa: E402
+)
 
 SHIPPED = released.ReleasedConfig()
 PAPER_GRID = dataclasses.replace(SHIPPED, widths=tuple(round(0.01 * i, 2) for i in range(1, 11)),

@@ -13,8 +13,8 @@ pytest.importorskip("mujoco")
 
 from test_sim_cli import BOX, TOP_NARROW, make_box_dataset  # noqa: E402
 
-from graspjax import cli  # noqa: E402
 from data_tools import sim_protocols as P  # noqa: E402
+from graspjax import cli  # noqa: E402
 from graspjax.sim import scene as scene_lib  # noqa: E402
 
 
@@ -181,7 +181,7 @@ def test_a_comparator_detector_loads_once_and_returns_its_grasps_best_first(box_
                                                                           monkeypatch):
   """A comparator source (here ggcnn, its predictor faked) is built once, with the
   checkpoint and its own overrides, and each call returns its grasps sorted by score."""
-  from graspjax import models
+  from graspjax import registry as models
 
   calls = []
 

@@ -1,4 +1,4 @@
-"""Training through the soft FAS (graspjax/softfas_train.py): gradients, finite differences,
+"""Training through the soft FAS (graspjax/avn/softfas_trainer.py): gradients, finite differences,
 the AVH-only step, training that raises the expected feasibility, runs that dump like AVN runs."""
 
 import dataclasses
@@ -8,9 +8,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from graspjax import config as config_lib, geometry, models, softfas_train as S, train
 from test_train_common import REPO, TINY_OVERRIDES
+
+from graspjax import config as config_lib
+from graspjax import geometry
+from graspjax import registry as models
+from graspjax.avn import softfas_trainer as S
+from graspjax.avn import trainer as train
+from graspjax.search import soft as soft_lib
 
 SOFTFAS_TINY = str(REPO / "experiments" / "configs" / "train_softfas_tiny.py")
 NET_WH = (64, 64)  # 16 x 16 cells
@@ -209,10 +214,10 @@ def test_a_run_restores_and_reads_as_an_avn_run(tmp_path):
 
 
 def test_factored_soft_fas_is_the_reference(fixture_batch):
-  """The training kernel against graspjax.fas.soft_fas (its slow twin): values and the
+  """The training kernel against graspjax.search.soft.soft_fas (its slow twin): values and the
   gradients w.r.t. the gripper dimensions, on every class of a grid of cells, with and
   without a corridor."""
-  from graspjax import fas
+  from graspjax.search import fas
 
   depth, K = fixture_batch["depth"][0], fixture_batch["K"][0]
   rot = geometry.class_rotations(4, 2)
@@ -223,7 +228,7 @@ def test_factored_soft_fas_is_the_reference(fixture_batch):
   for cfg in (fas.FASConfig(window=24, widths=(0.02, 0.05, 0.08), deltas=(-0.01, 0.0, 0.01)),
               fas.FASConfig(window=24, deltas=(-0.01, 0.01), corridor_length=0.03)):
     dims = fas.gripper_dims(cfg)
-    ref = jax.jit(lambda dm: fas.soft_fas(depth, K, point, rotation, cfg, dm, 3e-3, 0.5))  # noqa: B023
+    ref = jax.jit(lambda dm: soft_lib.soft_fas(depth, K, point, rotation, cfg, dm, 3e-3, 0.5))  # noqa: B023
     new = jax.jit(lambda dm: S.soft_fas_factored(depth, K, point, rotation, cfg, dm, 3e-3, 0.5))  # noqa: B023
     a, b = ref(dims), new(dims)
     assert float(a.feasibility.max()) > 0.9 and float(a.feasibility.min()) < 0.01  # a mix of verdicts

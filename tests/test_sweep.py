@@ -397,6 +397,7 @@ def test_studies_sharing_a_stage_store_share_trainings(fake):
 
 def test_frame_stride_spreads_the_scored_frames_and_reaches_every_stage(tmp_path):
   import dataclasses
+
   from graspjax.data.graspnet import frame_subset
   assert frame_subset(range(256), 4, 64) == [0, 64, 128, 192]
   assert frame_subset(range(256), 3) == [0, 1, 2]
@@ -431,7 +432,7 @@ def test_frame_stride_spreads_the_scored_frames_and_reaches_every_stage(tmp_path
 
 
 def test_stage_keys_follow_resolved_config_defaults_inputs_and_code(tmp_path, monkeypatch):
-  from graspjax import detector
+  from graspjax.search import detector
 
   cfg = tmp_path / "cfg.py"
   body = textwrap.dedent(f"""

@@ -7,9 +7,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from graspjax import avn, config as config_lib, train
 from test_train_common import tiny_config
+
+from graspjax import config as config_lib
+from graspjax.avn import network as avn
+from graspjax.avn import trainer as train
 
 
 def _close(a, b, rtol=1e-4, atol=1e-5):

@@ -15,9 +15,9 @@ import textwrap
 import jax
 import numpy as np
 import pytest
-
-from graspjax import train
 from test_train_common import REPO, TINY_CONFIG, TINY_OVERRIDES, tiny_config
+
+from graspjax.avn import trainer as train
 
 STEPS = 8
 RUN = [f"steps={STEPS}", "checkpoint_every=3", "mesh_shape=[4]", "log_every=2", "optim.learning_rate=1e-3"]
@@ -84,7 +84,8 @@ def test_two_processes_match_one(reference, tmp_path):
 
 KILLER = textwrap.dedent("""
   import os, signal, sys
-  from graspjax import config as config_lib, train
+  from graspjax import config as config_lib
+  from graspjax.avn import trainer as train
   workdir, kill_at, *overrides = sys.argv[1:]
   cfg = config_lib.load_config({config!r}, overrides)
   base, _ = train.make_iterators(cfg, train.make_mesh(cfg))
@@ -110,7 +111,7 @@ def test_sigkill_and_resume_matches_uninterrupted(reference, tmp_path):
   killed = subprocess.run([sys.executable, "-c", KILLER, str(workdir), "6", *overrides], env=_env(4),
                           cwd=REPO, capture_output=True, text=True, timeout=600)
   assert killed.returncode == -signal.SIGKILL, killed.stderr[-3000:]
-  from graspjax.checkpoint import Checkpointer
+  from graspjax.training.checkpoint import Checkpointer
 
   with Checkpointer(workdir / "checkpoints") as c:
     assert c.all_steps() == [3]  # killed while fetching the batch of step 6

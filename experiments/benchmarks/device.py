@@ -13,7 +13,7 @@ Sections, in this order (each one records its own wall time; one that fails reco
 error and the run goes on; one that would not fit in what is left of ``--budget-s`` is
 skipped and says so; the JSON is rewritten after every section):
 
-* ``fas``: jitted graspjax.fas.fas, ms per image on a 1280x720 frame (ray-cast tabletop of
+* ``fas``: jitted graspjax.search.fas.fas, ms per image on a 1280x720 frame (ray-cast tabletop of
   tests/test_fas_scenes.py, GraspNet Kinect K), 1,000 candidates x 10 widths x 5 deltas,
   window and buffer scaled to the frame (experiments/benchmarks/fas.py
   ``scaled_fas_config``).
@@ -133,7 +133,7 @@ def bench_fas(shapes: Shapes) -> dict:
   import jax.numpy as jnp
 
   from fas import scaled_fas_config
-  from graspjax import fas
+  from graspjax.search import fas
   from test_fas_scenes import random_candidates
 
   depth, K = _frame(shapes)
@@ -157,7 +157,7 @@ def bench_fas(shapes: Shapes) -> dict:
 
 
 def _avn_config(shapes: Shapes):
-  from graspjax import avn
+  from graspjax.avn import network as avn
 
   return avn.AVNConfig(encoder=shapes.encoder, width=shapes.width, decoder_widths=shapes.decoder_widths,
                        num_views=shapes.views, num_angles=shapes.angles, dtype=shapes.dtype)
@@ -169,7 +169,9 @@ def bench_detector(shapes: Shapes, deadline: float) -> dict:
   import jax.numpy as jnp
 
   from fas import scaled_fas_config
-  from graspjax import avn, detector, losses
+  from graspjax.avn import network as avn
+  from graspjax.search import detector
+  from graspjax.avn import losses
 
   depth, K = _frame(shapes)
   mcfg = _avn_config(shapes)
@@ -236,7 +238,7 @@ def _train_config(shapes: Shapes, batch: int):
 def _compiled_step(cfg, batch_override=None):
   import jax
 
-  from graspjax import train
+  from graspjax.avn import trainer as train
 
   mesh = train.make_mesh(cfg)
   state, shardings = train.create_state(cfg, mesh)
@@ -293,7 +295,7 @@ def bench_labels(shapes: Shapes, deadline: float, step_s: float | None) -> dict:
   import jax.numpy as jnp
 
   import labels as labels_bench
-  from graspjax import labels as L
+  from graspjax.avn import labels as L
 
   cfg = _train_config(shapes, shapes.label_batch)
   hw = cfg.image_hw
@@ -330,7 +332,7 @@ def bench_labels(shapes: Shapes, deadline: float, step_s: float | None) -> dict:
     out["in_step"] = "skipped: time budget"
     return out
   # the step with the tables in the batch, rasterised inside it, vs precomputed AVH
-  from graspjax import train
+  from graspjax.avn import trainer as train
 
   base = train._RandomBatches(cfg, True)(0)
   with_table = {k: v for k, v in base.items() if k != "avh"}

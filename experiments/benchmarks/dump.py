@@ -36,7 +36,8 @@ def main(argv=None) -> int:
   import jax
   import jax.numpy as jnp
 
-  from graspjax import detector, inference
+  from graspjax import inference
+  from graspjax.search import detector
   from graspjax.data.graspnet import GraspNetDataset
 
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -17,7 +17,7 @@ Comparator mode, ``--compare [--sizes 360x640,720x1280] [--candidates 200] [--re
 per image size, one synthetic tabletop frame (tests/test_fas_scenes.py's ray-cast
 frame, GraspNet Kinect intrinsics scaled to the size) and the same random candidates for
 every method, timed interleaved (A, B, C, D, A, B, C, D, ...): (A) jitted
-graspjax.fas.fas; (B) the same algorithm in vectorised numpy
+graspjax.search.fas.fas; (B) the same algorithm in vectorised numpy
 (experiments/benchmarks/fas_numpy.py); (C) the authors' released search as it ships
 (experiments/benchmarks/released_fas.py: workspace cloud, 5 mm voxels, width 0.10 m x 3
 camera-z shifts, density rule) and (D) the same at the paper's 10 x 5 grid. Agreement:
@@ -133,10 +133,10 @@ def kinect_K(hw):
 
 def scaled_fas_config(K):
   """The default FASConfig with the window and buffer scaled to K's focal length, as
-  ``graspjax dump`` sizes them for full-resolution frames (:func:`graspjax.fas.scale_to_focal`:
+  ``graspjax dump`` sizes them for full-resolution frames (:func:`graspjax.search.fas.scale_to_focal`:
   the default 112 px / 3,072 points are sizes at 252 px; a window grows with f and the
   points of the search volume with f^2, rounded up to 16 px and 1,024 rows)."""
-  from graspjax import fas
+  from graspjax.search import fas
 
   return fas.scale_to_focal(fas.FASConfig(), K)
 
@@ -150,7 +150,7 @@ def compare(sizes, n_candidates, reps, seed, skip_paper_grid=False):
 
   import fas_numpy
   import released_fas as rf
-  from graspjax import fas
+  from graspjax.search import fas
   from test_fas_scenes import random_candidates, synthetic_frame
 
   dev = jax.devices()[0]
@@ -281,7 +281,7 @@ def main(argv=None):
   import jax
   import jax.numpy as jnp
 
-  from graspjax import fas
+  from graspjax.search import fas
   from test_fas_scenes import brute_force_fas, default_K, random_candidates, synthetic_frame
 
   h, w = (int(x) for x in args.hw.split(","))
@@ -364,7 +364,8 @@ def detector_fps(args, depth, K):
   import jax
   import jax.numpy as jnp
 
-  from graspjax import avn, detector
+  from graspjax.avn import network as avn
+  from graspjax.search import detector
 
   h, w = depth.shape
   mcfg = avn.AVNConfig(dtype="bfloat16" if jax.default_backend() != "cpu" else "float32")

@@ -1,7 +1,7 @@
 """graspjax's FAS algorithm written in vectorised numpy: the comparator a numpy user would
 write for the same search (window, compaction, factored counts), not an oracle.
 
-Same steps, same float32 arithmetic and the same results as :func:`graspjax.fas.fas`
+Same steps, same float32 arithmetic and the same results as :func:`graspjax.search.fas.fas`
 (checked field by field in experiments/benchmarks/fas.py ``--compare`` and
 tests/test_benchmarks_fas.py):
 
@@ -18,7 +18,7 @@ tests/test_benchmarks_fas.py):
 5. the first feasible ``(w, delta)`` in priority order (deepest, then narrowest).
 
 Candidates are processed ``chunk`` at a time, each step vectorised over the chunk.
-Only the static helpers of graspjax.fas (the grid order, the search box, the window
+Only the static helpers of graspjax.search.fas (the grid order, the search box, the window
 size) are imported; no JAX runs here.
 """
 
@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from graspjax import fas as fas_lib
+from graspjax.search import fas as fas_lib
 
 F32 = np.float32
 
 
 def point_image(depth, K):
-  """``(channels (3, H, W), valid (H, W))`` as :func:`graspjax.fas.point_image`."""
+  """``(channels (3, H, W), valid (H, W))`` as :func:`graspjax.search.fas.point_image`."""
   depth = np.asarray(depth, F32)
   K = np.asarray(K, F32)
   h, w = depth.shape
@@ -51,7 +51,7 @@ def _corners(lo, hi):
 
 
 def window_origin(points, rotations, K, image_hw, config):
-  """Vectorised :func:`graspjax.fas.window_origin`: int ``v0 (N,)``, ``u0 (N,)`` and
+  """Vectorised :func:`graspjax.search.fas.window_origin`: int ``v0 (N,)``, ``u0 (N,)`` and
   bool ``covered (N,)`` for ``points (N, 3)``, ``rotations (N, 3, 3)``."""
   h, w = image_hw
   win_h, win_w = fas_lib.window_shape(config, image_hw)
@@ -116,7 +116,7 @@ def compact(local, valid, config):
 
 def factored_feasible(local, valid, config):
   """``(C, n_d, n_w)`` feasibility over the sorted unique deltas x widths
-  (graspjax.fas._check_factored, vectorised over candidates)."""
+  (graspjax.search.fas._check_factored, vectorised over candidates)."""
   uw, ud, _ = fas_lib._grid_axes(config)
   f, b = config.finger_width, config.depth_base
   x = local[:, None, :, 0] - ud[None, :, None]  # (C, n_d, P)
@@ -142,12 +142,12 @@ def fas_numpy(depth, K, points, rotations, config, mask=None, chunk: int = 64):
 
   Args:
     depth: ``(H, W)`` m; K ``(3, 3)``; points ``(N, 3)``; rotations ``(N, 3, 3)``;
-    config: graspjax.fas.FASConfig (method and chunk are ignored: always factored;
+    config: graspjax.search.fas.FASConfig (method and chunk are ignored: always factored;
       ``max_points > 0`` and no corridor are required); mask ``(N,)`` bool.
     chunk: candidates per vectorised step.
 
   Returns: dict with ``valid``, ``width``, ``delta``, ``translation (N, 3)``, ``covered``
-  as :class:`graspjax.fas.FASResult`'s fields (float32).
+  as :class:`graspjax.search.fas.FASResult`'s fields (float32).
   """
   if config.corridor_length > 0 or config.max_points <= 0:
     raise ValueError("fas_numpy: needs FASConfig.corridor_length == 0 and max_points > 0")

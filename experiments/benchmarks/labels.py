@@ -48,7 +48,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from graspjax import geometry as geo  # noqa: E402
-from graspjax import labels as L  # noqa: E402
+from graspjax.avn import labels as L  # noqa: E402
 
 PAPER = L.LabelConfig()  # 60 views x 6 angles, 72 x 96 grid, visibility on
 PAPER_HW = (288, 384)
@@ -253,7 +253,7 @@ def bench_jit_vs_numpy(table, K, depth, reps, seed=1):
 
 
 def bench_train_step(table, K, depth, batch, reps):
-  from graspjax import train as T
+  from graspjax.avn import trainer as T
 
   cfg = T.TrainConfig(source="random", steps=10, progress=False)
   cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, dtype="float32"),
@@ -354,7 +354,7 @@ def write_mini_dataset(root: Path, frames: int, src_wh=(320, 180)):
 
 def bench_pipeline(tmp: Path, batches: int, steps: int):
   from graspjax import config as config_lib
-  from graspjax import train as T
+  from graspjax.avn import trainer as T
   from graspjax.data import pipeline as P
 
   write_mini_dataset(tmp, frames=64)

@@ -32,12 +32,12 @@ code copied); DESIGN.md section 2 lists how it differs from the paper:
 :class:`ReleasedSearch` holds every one of these choices as a field, so the same code
 also runs the paper's predicate (``exact_predicate``: no voxels, any point collides,
 fewer than ``n_min`` points is empty, shifts along the approach, the metric's box sizes,
-the paper's selection) and must then give graspjax.fas.fas's decisions on covered
+the paper's selection) and must then give graspjax.search.fas.fas's decisions on covered
 candidates. The only change to the release's computation is that the grasps are
 processed in chunks (``chunk_elements`` grasp-point pairs at a time) to bound memory;
 the release builds one ``(grasps, points, 3)`` array.
 
-graspjax's own jitted version of this search is graspjax/released.py (the detector's
+graspjax's own jitted version of this search is graspjax/search/released.py (the detector's
 ``DetectorConfig.search = 'released'``); :func:`from_config` sets this port to one of its
 configs, and tests/test_released.py checks that the two agree.
 """
@@ -97,7 +97,7 @@ SHIPPED = ReleasedSearch()
 
 
 def from_config(config) -> ReleasedSearch:
-  """This port set to a :class:`graspjax.released.ReleasedConfig` (the jitted search of
+  """This port set to a :class:`graspjax.search.released.ReleasedConfig` (the jitted search of
   ``DetectorConfig.search = 'released'``): the same grid, shift axis, boxes, density
   thresholds, voxel size and selection; the port is that search's slow numpy twin
   (float64, the whole voxel cloud per grasp, no buffers)."""
@@ -118,7 +118,7 @@ def paper_grid(search: ReleasedSearch = SHIPPED) -> ReleasedSearch:
 
 def exact_predicate(fas_config) -> ReleasedSearch:
   """The release's code path set to graspjax's predicate for ``fas_config`` (a
-  graspjax.fas.FASConfig without corridor): the same boxes, grid, shift axis, rule and
+  graspjax.search.fas.FASConfig without corridor): the same boxes, grid, shift axis, rule and
   selection, on the undecimated cloud."""
   if fas_config.corridor_length > 0:
     raise ValueError("exact_predicate: FASConfig.corridor_length > 0 has no released equivalent")
@@ -325,13 +325,13 @@ def released_search_cropped(cloud, points, rotations, search: ReleasedSearch):
 
 
 def benchmark(sizes, n_candidates: int = 1000, reps: int = 3, seed: int = 0, config=None):
-  """The detector's jitted released search (graspjax.released, ``DetectorConfig.search =
+  """The detector's jitted released search (graspjax.search.released, ``DetectorConfig.search =
   'released'``) against this port, interleaved, on the same frame and candidates.
 
   Per image size: one synthetic tabletop frame (tests/test_fas_scenes.synthetic_frame,
   GraspNet Kinect K scaled to the size; the search cloud is the whole frame, voxelised
   at 5 mm, as the switch does) and ``n_candidates`` random candidates
-  (tests/test_fas_scenes.random_candidates). J = graspjax.released.released_search
+  (tests/test_fas_scenes.random_candidates). J = graspjax.search.released.released_search
   (jitted, compiled first; includes the per-frame voxelisation), N = this port
   (:func:`released_search` with :func:`from_config`; includes its voxelisation), timed
   J, N, J, N, ... Agreement: fraction of candidates where J's (valid, width, delta,
@@ -345,7 +345,7 @@ def benchmark(sizes, n_candidates: int = 1000, reps: int = 3, seed: int = 0, con
   import jax.numpy as jnp
 
   from fas import kinect_K  # experiments/benchmarks/fas.py
-  from graspjax import released
+  from graspjax.search import released
   from test_fas_scenes import random_candidates, synthetic_frame
 
   config = released.ReleasedConfig() if config is None else config
@@ -409,7 +409,8 @@ def main(argv=None):
                   help="ReleasedConfig field=value (repeatable), e.g. max_slab=8192")
   ap.add_argument("--out", help="also write the JSON here")
   a = ap.parse_args(argv)
-  from graspjax import config as config_lib, released
+  from graspjax import config as config_lib
+  from graspjax.search import released
   from graspjax.io import atomic_write_text
 
   config = config_lib.apply_overrides(released.ReleasedConfig(), a.overrides)

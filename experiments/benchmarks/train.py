@@ -17,7 +17,7 @@ Adam) runs in PyTorch on the CPU in a subprocess of this run, and the JSON gives
 ``jax_over_torch`` = JAX images/s / torch images/s for each preset. The torch model
 code lives in this file only (``_torch_worker``), which imports no JAX. Its modules carry
 torchvision's names, so ``--parity resnet50`` also loads the twin's random weights with
-``graspjax.avn.load_torchvision_resnet`` and reports the relative error of every encoder
+``graspjax.avn.network.load_torchvision_resnet`` and reports the relative error of every encoder
 stage (eval-mode BN with random statistics).
 """
 
@@ -57,7 +57,7 @@ def _preset_config(name: str, paper_batch: int, platform: str):
 def _bench_jax(name: str, steps: int, paper_batch: int) -> dict:
   import jax
 
-  from graspjax import train
+  from graspjax.avn import trainer as train
 
   platform = jax.default_backend()
   cfg = _preset_config(name, paper_batch, platform)
@@ -124,7 +124,7 @@ def _torch_worker(spec: dict) -> dict:
   torch.set_num_threads(spec["threads"])
 
   # torchvision's module names (conv1, bn1, layer1.0.conv1, layer1.0.downsample.0, ...),
-  # so this twin's state_dict loads into graspjax.avn.load_torchvision_resnet as is
+  # so this twin's state_dict loads into graspjax.avn.network.load_torchvision_resnet as is
   class Block(tnn.Module):
     def __init__(self, kind, cin, width, stride):
       super().__init__()
@@ -252,14 +252,14 @@ def _torch_export(spec: dict) -> None:
 
 
 def _parity(torch_python: str, encoder: str) -> dict:
-  """Encoder stages of graspjax.avn vs the torch twin with the same (torchvision-layout) weights."""
+  """Encoder stages of graspjax.avn.network vs the torch twin with the same (torchvision-layout) weights."""
   import tempfile
 
   import jax
   import jax.numpy as jnp
   import numpy as np
 
-  from graspjax import avn
+  from graspjax.avn import network as avn
 
   cfg = avn.AVNConfig(encoder=encoder, dtype="float32", num_views=2, num_angles=2,
                       decoder_widths=(64, 32))

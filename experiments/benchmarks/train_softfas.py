@@ -1,11 +1,11 @@
-"""Step-time overhead of the soft-FAS loss (graspjax/softfas_train.py) over the AVH-only step.
+"""Step-time overhead of the soft-FAS loss (graspjax/avn/softfas_trainer.py) over the AVH-only step.
 
   nice -n 10 .venv/bin/python experiments/benchmarks/train_softfas.py --dataset /work/data/tiny
       --tables TABLES [--config experiments/configs/train_softfas_tiny.py] [--batches 4]
       [--rounds 5] [--steps 3] [--variants avh,,dims] [--out result.json]
 
 Prints one JSON object. The variants of the config (``avh``: every soft-FAS weight 0, the
-step is graspjax.train.train_step itself; ``''``: the ranking terms; ``dims``: plus the
+step is graspjax.avn.trainer.train_step itself; ``''``: the ranking terms; ``dims``: plus the
 learned gripper) are compiled once each on the same process (same threads), then timed
 interleaved: ``--rounds`` rounds, each running ``--steps`` steps of every variant in turn
 on the same ``--batches`` real batches of the dataset (read once, before timing, so the
@@ -42,7 +42,9 @@ def main(argv=None) -> dict:
   import jax
   import numpy as np
 
-  from graspjax import config as config_lib, softfas_train, train
+  from graspjax import config as config_lib
+  from graspjax.avn import softfas_trainer as softfas_train
+  from graspjax.avn import trainer as train
 
   overrides = [f"data.dataset={args.dataset}", "progress=false", "data.num_workers=0", *args.set]
   if args.tables:

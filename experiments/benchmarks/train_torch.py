@@ -71,7 +71,7 @@ def decoder_key_map(cfg) -> dict:
 
 def key_map(cfg) -> dict:
   """Every torch twin state_dict key (except ``num_batches_tracked``) -> graspjax path."""
-  from graspjax import avn
+  from graspjax.avn import network as avn
 
   return {**avn.torchvision_key_map(cfg.model, "rgb"), **decoder_key_map(cfg)}
 
@@ -158,7 +158,7 @@ def torch_step_fn(net, cfg, batch):
 
 
 def _lr_schedule(cfg):
-  from graspjax import train
+  from graspjax.avn import trainer as train
 
   sched = train.learning_rate_schedule(cfg)
   return lambda step: float(sched(step))
@@ -169,7 +169,9 @@ def jax_grads(state, batch, cfg):
   ``train.train_step``'s ``loss_fn``)."""
   import jax
 
-  from graspjax import avn, labels, losses
+  from graspjax.avn import network as avn
+  from graspjax.avn import labels
+  from graspjax.avn import losses
 
   def loss_fn(params, batch):
     targets = labels.avh_from_batch(batch, cfg.labels)
@@ -190,7 +192,7 @@ def compare_preset(name: str, paper_batch: int, reps: int, smoke: bool = False) 
   import torch
 
   import train as train_bench
-  from graspjax import train
+  from graspjax.avn import trainer as train
 
   threads = os.cpu_count() or 1
   torch.set_num_threads(threads)

@@ -11,7 +11,7 @@ experiments/configs/study_NAME.py:SCALE``):
   cameras; meant for accelerators.
 
 The TrainConfig field names the studies override are collected in ``TRAIN`` below, so
-a rename in graspjax/train.py is a one-line change here. The train stage itself sets the
+a rename in graspjax/avn/trainer.py is a one-line change here. The train stage itself sets the
 config's ``data.camera``, ``data.dataset``, ``data.tables`` and ``seed``
 (graspjax/sweep/stages.py).
 """
@@ -27,7 +27,7 @@ from graspjax.sweep import AxisValue, ExperimentConfig
 SCALES = ("tiny", "small", "graspnet")
 CAMERAS = ("realsense", "kinect")
 
-# dotted TrainConfig fields (graspjax/train.py) the studies set
+# dotted TrainConfig fields (graspjax/avn/trainer.py) the studies set
 TRAIN = {
   "camera": "data.camera",
   "seed": "seed",

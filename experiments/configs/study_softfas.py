@@ -2,7 +2,7 @@
 
 Every row fine-tunes the same trained AVN(RGB) (``train.softfas.init_from=RUN``, a
 train_small.py workdir: pass it with ``--set``) for the same steps, learning rate, data
-order and seed, through graspjax/softfas_train.py:
+order and seed, through graspjax/avn/softfas_trainer.py:
 
 * ``AVH loss only (control)``: every soft-FAS weight 0 (the ``:avh`` variant);
 * ``AVH + soft-FAS loss``: plus 0.1 x (1 - expected soft feasibility) and 0.1 x (1 - expected

@@ -8,8 +8,8 @@ the main table's Chu row): ResNet-18 encoder, trained from scratch.
 from graspjax.data.pipeline import PipelineConfig
 from graspjax.planar.chu import ChuConfig
 from graspjax.planar.rectangles import RectLabelConfig
-from graspjax.planar.train import ChuTrainConfig
-from graspjax.train import OptimConfig
+from graspjax.planar.trainer import ChuTrainConfig
+from graspjax.avn.trainer import OptimConfig
 
 IMAGE_WH = (320, 176)  # multiples of 16 (the stride-16 anchor grid), about the frames' 320x180
 

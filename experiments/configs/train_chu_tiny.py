@@ -7,8 +7,8 @@
 from graspjax.data.pipeline import PipelineConfig
 from graspjax.planar.chu import ChuConfig
 from graspjax.planar.rectangles import RectLabelConfig
-from graspjax.planar.train import ChuTrainConfig
-from graspjax.train import OptimConfig
+from graspjax.planar.trainer import ChuTrainConfig
+from graspjax.avn.trainer import OptimConfig
 
 IMAGE_WH = (256, 144)  # multiples of 16 (the stride-16 anchor grid), 16:9
 

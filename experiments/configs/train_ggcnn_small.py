@@ -10,8 +10,8 @@ step about 0.8 s on 2 CPU cores, about 14 min in all).
 from graspjax.data.pipeline import PipelineConfig
 from graspjax.planar.ggcnn import GGCNNConfig, GGCNNDecodeConfig
 from graspjax.planar.rectangles import RectLabelConfig
-from graspjax.planar.train import GGCNNTrainConfig
-from graspjax.train import OptimConfig
+from graspjax.planar.trainer import GGCNNTrainConfig
+from graspjax.avn.trainer import OptimConfig
 
 IMAGE_WH = (320, 180)  # the frames' own size (GG-CNN is fully convolutional)
 

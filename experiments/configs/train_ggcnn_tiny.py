@@ -9,8 +9,8 @@ Cornell-pretrained weights, which are not available here.
 from graspjax.data.pipeline import PipelineConfig
 from graspjax.planar.ggcnn import GGCNNConfig, GGCNNDecodeConfig
 from graspjax.planar.rectangles import RectLabelConfig
-from graspjax.planar.train import GGCNNTrainConfig
-from graspjax.train import OptimConfig
+from graspjax.planar.trainer import GGCNNTrainConfig
+from graspjax.avn.trainer import OptimConfig
 
 IMAGE_WH = (192, 108)  # 16:9 like the 320x180 frames; GG-CNN takes any size
 

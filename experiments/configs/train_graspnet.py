@@ -11,11 +11,11 @@ Meant for accelerators (bf16); on a CPU use ``--set model.dtype=float32``.
 
 import os
 
-from graspjax.avn import AVNConfig
+from graspjax.avn.network import AVNConfig
 from graspjax.data.pipeline import PipelineConfig
-from graspjax.labels import LabelConfig
-from graspjax.losses import LossConfig
-from graspjax.train import OptimConfig, TrainConfig
+from graspjax.avn.labels import LabelConfig
+from graspjax.avn.losses import LossConfig
+from graspjax.avn.trainer import OptimConfig, TrainConfig
 
 
 def get_config(arg: str = "realsense") -> TrainConfig:

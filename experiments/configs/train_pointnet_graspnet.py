@@ -16,8 +16,8 @@ import os
 from graspjax.pointnet.decode import DecodeConfig
 from graspjax.pointnet.model import PointNetConfig
 from graspjax.pointnet.targets import TargetConfig
-from graspjax.pointnet.train import DataConfig, PointNetTrainConfig
-from graspjax.train import OptimConfig
+from graspjax.pointnet.trainer import DataConfig, PointNetTrainConfig
+from graspjax.avn.trainer import OptimConfig
 
 STEPS_PER_EPOCH = 25_600 // 2
 

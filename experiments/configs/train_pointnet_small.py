@@ -14,8 +14,8 @@ from pathlib import Path
 
 from graspjax.pointnet.decode import DecodeConfig
 from graspjax.pointnet.targets import TargetConfig
-from graspjax.pointnet.train import DataConfig, PointNetTrainConfig
-from graspjax.train import OptimConfig
+from graspjax.pointnet.trainer import DataConfig, PointNetTrainConfig
+from graspjax.avn.trainer import OptimConfig
 
 
 def _tiny_model():

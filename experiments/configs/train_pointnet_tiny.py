@@ -10,8 +10,8 @@ Scale: 2,048 input points (baseline 20,000); SA 512/256/128/64 centres (2048/102
 from graspjax.pointnet.decode import DecodeConfig
 from graspjax.pointnet.model import PointNetConfig
 from graspjax.pointnet.targets import TargetConfig
-from graspjax.pointnet.train import DataConfig, PointNetTrainConfig
-from graspjax.train import OptimConfig
+from graspjax.pointnet.trainer import DataConfig, PointNetTrainConfig
+from graspjax.avn.trainer import OptimConfig
 
 TINY_MODEL = PointNetConfig(
   num_points=2048,

@@ -4,11 +4,11 @@
 The studies (``study_*.py:small``) train with this file.
 """
 
-from graspjax.avn import AVNConfig
+from graspjax.avn.network import AVNConfig
 from graspjax.data.pipeline import PipelineConfig
-from graspjax.labels import LabelConfig
-from graspjax.losses import LossConfig
-from graspjax.train import OptimConfig, TrainConfig
+from graspjax.avn.labels import LabelConfig
+from graspjax.avn.losses import LossConfig
+from graspjax.avn.trainer import OptimConfig, TrainConfig
 
 IMAGE_WH = (128, 96)  # AVH grid 24 x 32
 VIEWS, ANGLES = 20, 6

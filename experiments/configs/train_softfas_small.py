@@ -11,7 +11,7 @@ same settings).
 import importlib.util
 from pathlib import Path
 
-from graspjax.softfas_train import SoftFASTrainConfig
+from graspjax.avn.softfas_trainer import SoftFASTrainConfig
 
 
 def _load(name):

@@ -1,4 +1,4 @@
-"""The tiny AVN (train_tiny.py) trained through the soft FAS (graspjax/softfas_train.py).
+"""The tiny AVN (train_tiny.py) trained through the soft FAS (graspjax/avn/softfas_trainer.py).
 
 ``graspjax train --config experiments/configs/train_softfas_tiny.py[:VARIANT] --workdir RUN
 --set data.dataset=PATH [--set data.tables=T]``. Variants:
@@ -8,7 +8,7 @@
 * ``dims``: the same, and the search's jaw height, finger width and palm depth learned
   beside it (calibrated against the labels; RUN/gripper.json);
 * ``avh``: every soft-FAS weight 0: the AVH-only control through the same trainer (the
-  step is graspjax.train.train_step itself).
+  step is graspjax.avn.trainer.train_step itself).
 
 Same model, data, optimiser, seed and steps as train_tiny.py, so RUN and a train_tiny.py
 run differ only in the loss.
@@ -18,8 +18,8 @@ import dataclasses
 import importlib.util
 from pathlib import Path
 
-from graspjax.fas import FASConfig
-from graspjax.softfas_train import SoftFASLossConfig, SoftFASTrainConfig
+from graspjax.search.fas import FASConfig
+from graspjax.avn.softfas_trainer import SoftFASLossConfig, SoftFASTrainConfig
 
 BASE = "train_tiny.py"
 LEARNED_DIMS = ("height", "finger_width", "depth_base")

@@ -5,11 +5,11 @@
 deterministic random frames, no dataset needed: what the tests use).
 """
 
-from graspjax.avn import AVNConfig
+from graspjax.avn.network import AVNConfig
 from graspjax.data.pipeline import PipelineConfig
-from graspjax.labels import LabelConfig
-from graspjax.losses import LossConfig
-from graspjax.train import OptimConfig, RandomDataConfig, TrainConfig
+from graspjax.avn.labels import LabelConfig
+from graspjax.avn.losses import LossConfig
+from graspjax.avn.trainer import OptimConfig, RandomDataConfig, TrainConfig
 
 IMAGE_WH = (128, 96)  # 4:3 like the paper's 384x288; AVH grid 24 x 32
 VIEWS, ANGLES = 10, 4

@@ -34,7 +34,7 @@ def run(args) -> int:
   import numpy as np
 
   from graspjax import config as config_lib
-  from graspjax import labels as L
+  from graspjax.avn import labels as L
   from graspjax.data import pipeline, tables
   from graspjax.io import atomic_write_image
   from graspjax.viz import labels as viz

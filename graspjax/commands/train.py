@@ -1,7 +1,7 @@
 """``graspjax train``: train a model from a config file (one host or many).
 
-The config file's ``get_config(arg)`` picks the model: a :class:`graspjax.train.TrainConfig`
-trains the AVN; the comparators' configs train theirs (:data:`graspjax.models.TRAINERS`).
+The config file's ``get_config(arg)`` picks the model: a :class:`graspjax.avn.trainer.TrainConfig`
+trains the AVN; the comparators' configs train theirs (:data:`graspjax.registry.TRAINERS`).
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ def run(args) -> int:
   import jax
 
   from graspjax import config as config_lib
-  from graspjax import models, train
+  from graspjax import registry as models
+  from graspjax.avn import trainer as train
 
   if args.coordinator:
     if args.num_processes < 1 or args.process_id < 0:

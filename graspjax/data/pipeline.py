@@ -33,7 +33,7 @@ Batch contract (what the train step reads; keep it):
   (``labels='device'``, the default), or ``avh`` float32
   ``(B, G_H, G_W, V*A)`` (``labels='host'``), or ``table_index`` int32 ``(B,)``, the
   scene's slot in the device-resident table store (``labels='store'``, see
-  :func:`load_table_store`). Use ``graspjax.labels.avh_from_batch(batch, config,
+  :func:`load_table_store`). Use ``graspjax.avn.labels.avh_from_batch(batch, config,
   tables=store)`` inside the train step; it hides the choice.
 
 The iterator is checkpointable: :meth:`DeviceIterator.get_state` / ``set_state`` (JSON-able
@@ -52,7 +52,7 @@ from typing import Literal, NamedTuple
 import grain
 import numpy as np
 
-from graspjax.labels import LabelConfig, rasterize_avh_numpy
+from graspjax.avn.labels import LabelConfig, rasterize_avh_numpy
 
 
 @dataclasses.dataclass(frozen=True)
@@ -462,7 +462,7 @@ def _build(config: PipelineConfig, label_config: LabelConfig, split: str, train:
 def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None):
   """The grasp tables of a split's scenes stacked on the device: the ``labels='store'`` tables.
 
-  Returns ``(store, slots)``: a :class:`graspjax.labels.GraspTable` with fields
+  Returns ``(store, slots)``: a :class:`graspjax.avn.labels.GraspTable` with fields
   ``(S, M, ...)`` (scenes in sorted order, ``M`` = :func:`resolve_max_grasps`; with
   ``(S, U, 3)`` orientation sets when :func:`resolve_max_orientations` gives ``U > 0``),
   replicated over ``mesh`` (or on the default device when None), and ``{scene: slot}``,
@@ -471,8 +471,8 @@ def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None
   """
   import jax
 
+  from graspjax.avn.labels import GraspTable
   from graspjax.data import tables
-  from graspjax.labels import GraspTable
 
   scenes, _ = _scenes_and_frames(config, split or config.split)
   scenes = sorted(scenes)

@@ -27,7 +27,7 @@ On-disk layout (npz, compressed, version 1):
   used by the AVH).
 * ``friction_threshold``, ``self_collision``, ``merge_depths``, ``version`` scalars.
 
-:func:`load_table` expands that to a :class:`graspjax.labels.GraspTable` in the frame-0
+:func:`load_table` expands that to a :class:`graspjax.avn.labels.GraspTable` in the frame-0
 camera frame (float32 points and unit approach / closing axes, computed with
 ``geometry.viewpoint_to_matrix`` exactly as graspnetAPI builds its rotations), padded to
 a static size, with its orientation set: the distinct (object, label view, label angle)
@@ -44,8 +44,8 @@ import numpy as np
 
 from graspjax import geometry as geo
 from graspjax import label_grid
+from graspjax.avn.labels import GraspTable, pad_table
 from graspjax.io import atomic_open
-from graspjax.labels import GraspTable, pad_table
 
 TABLE_VERSION = 1
 NUM_LABEL_VIEWS = label_grid.NUM_VIEWS

@@ -16,10 +16,10 @@ This is a one-stage variant, with these simplifications (each a deliberate choic
   "no grasp") and regressed, i.e. Faster R-CNN's RPN carries Chu et al.'s classification
   head; there is no second (ROI) stage, so no ROI pooling / layer-4 head and no
   class-specific box regression (one class-agnostic box per anchor).
-* Encoder: graspjax.avn's ResNet v1.5 (``tiny`` / ``resnet18`` / ``34`` / ``50``), features
+* Encoder: graspjax.avn.network's ResNet v1.5 (``tiny`` / ``resnet18`` / ``34`` / ``50``), features
   of stage 3 (stride 16, Faster R-CNN's conv4); stage 4 is built but unused (XLA drops its
   computation; its parameters get zero gradients). Trained from scratch here (Chu et al.
-  start from ImageNet; ``graspjax.avn.load_torchvision_resnet`` could supply that where a
+  start from ImageNet; ``graspjax.avn.network.load_torchvision_resnet`` could supply that where a
   file exists).
 * Input normalisation: R and G with ImageNet statistics, depth as ``(d - mean) / std``
   with invalid depth 0 (GraspNet wrote raw depth into an 8-bit channel).
@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspjax import avn
+from graspjax.avn import network as avn
 from graspjax.planar.rectangles import Rects
 
 NUM_ANGLE_CLASSES = 19
@@ -61,7 +61,7 @@ class ChuConfig:
   """Chu et al. detector (one-stage variant; see the module docstring).
 
   Attributes:
-    encoder, width, dtype: the ResNet (graspjax.avn.AVNConfig fields).
+    encoder, width, dtype: the ResNet (graspjax.avn.network.AVNConfig fields).
     head_width: channels of the 3x3 conv of the detection head.
     anchor_sizes: anchor sqrt(area) in pixels of the network image (Faster R-CNN:
       128, 256, 512 at ~600 px; ours are smaller for small images).
@@ -294,7 +294,7 @@ def init(rng: jax.Array, config: ChuConfig, image_hw=(144, 256)) -> dict:
       return normal_like(unit, 0.01)
     if names[-2] == "box":
       return normal_like(unit, 0.001)
-    # torchvision's ResNet (and graspjax.avn): N(0, 2 / fan_out) for convs
+    # torchvision's ResNet (and graspjax.avn.network): N(0, 2 / fan_out) for convs
     return normal_like(unit, math.sqrt(2.0 / (shape[0] * shape[1] * shape[3])))
 
   v = init_from_one_draw(ChuDetector(config), rng, kernel_init, jnp.zeros((1, h, w, 3), jnp.float32),

@@ -55,7 +55,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspjax import avn
+from graspjax.avn import network as avn
 from graspjax.planar.rectangles import Rects
 
 TOTAL_STRIDE = 12

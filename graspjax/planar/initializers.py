@@ -1,5 +1,5 @@
 """Parameter initialisation from ONE random draw (flax's per-parameter key folding costs
-seconds to minutes of XLA compile time on a CPU; graspjax.avn.init does the same)."""
+seconds to minutes of XLA compile time on a CPU; graspjax.avn.network.init does the same)."""
 
 from __future__ import annotations
 

@@ -191,7 +191,7 @@ class RectLabelConfig:
       rectangles with score field ``<= 0.1``.
     min_approach_z: the cone (graspnetAPI 0.99).
     visibility: drop grasps whose point lies behind the observed depth at its pixel by
-      more than ``visibility_tolerance`` (as ``graspjax.labels``; graspnetAPI converts
+      more than ``visibility_tolerance`` (as ``graspjax.avn.labels``; graspnetAPI converts
       every grasp it is given, which is ``visibility=False``).
     visibility_tolerance: metres.
     max_rects: training keeps at most this many rectangles per image (the first ones in
@@ -235,7 +235,7 @@ def table_rects(table, camera_pose: jax.Array, K: jax.Array, config: RectLabelCo
   camera and (``config.visibility``) not hidden behind ``depth``.
 
   Args:
-    table: :class:`graspjax.labels.GraspTable` with ``M`` rows.
+    table: :class:`graspjax.avn.labels.GraspTable` with ``M`` rows.
     camera_pose: ``(4, 4)`` the image's camera in frame-0 camera coordinates.
     K: ``(3, 3)`` intrinsics of the image (after any crop/resize).
     config: :class:`RectLabelConfig`.
@@ -365,7 +365,7 @@ def planar_view_mask(num_views: int, num_angles: int, max_angle_deg: float = CON
     num_views, num_angles: V and A of the AVN (graspjax.geometry's views).
     max_angle_deg: half angle of the cone around the camera axis ``(0, 0, 1)``.
     rule: ``'cell'`` keeps the views that are the nearest view (the label rule of
-      ``graspjax.labels``) of some approach inside the cone -- the classes rectangle-like
+      ``graspjax.avn.labels``) of some approach inside the cone -- the classes rectangle-like
       ground truth lands in; always at least one view (the nearest to the axis), even
       when no view centre lies in the cone (e.g. V = 20: the closest is 12.8 degrees away).
       ``'centre'`` keeps the views whose own approach lies inside the cone (may be none).

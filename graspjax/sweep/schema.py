@@ -71,7 +71,7 @@ class ExperimentConfig:
   source: str = "avn"
   """What dumps the grasps: the AVN's AVH, the ground-truth AVH (an orientation oracle) or
   random orientations, each + FAS; or a comparator trained from ``train_config``
-  (``pointnet``, ``ggcnn``, ``chu``: :data:`graspjax.models.PREDICTORS`)."""
+  (``pointnet``, ``ggcnn``, ``chu``: :data:`graspjax.registry.PREDICTORS`)."""
   test_camera: str = "realsense"
   """Camera whose test frames are dumped and evaluated."""
   splits: tuple[str, ...] = SPLITS

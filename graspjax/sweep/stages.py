@@ -192,7 +192,7 @@ class TrainStage(Stage):
   kind: ClassVar[str] = "train"
   dataset: DatasetRef
   tables: TablesStage | None
-  train_config: Any  # graspjax.train.TrainConfig (or a comparator's config)
+  train_config: Any  # graspjax.avn.trainer.TrainConfig (or a comparator's config)
 
   def config(self):
     cfg = _set(_set(self.train_config, TRAIN_DATASET, ""), TRAIN_TABLES, "")
@@ -430,7 +430,7 @@ def plan_trial(trial: ResolvedTrial, dataset: DatasetRef,
   if trained:
     if exp.checkpoint:
       if exp.source == "avn":
-        from graspjax import train as train_lib  # noqa: PLC0415
+        from graspjax.avn import trainer as train_lib  # noqa: PLC0415
 
         try:
           model_config = train_lib.load_run_config(exp.checkpoint)
@@ -501,7 +501,7 @@ class Library:
     return {"tables": str(out), "scenes": len(reports), "grasps": sum(r["grasps"] for r in reports)}
 
   def train(self, config, workdir: Path) -> dict:
-    from graspjax import models  # noqa: PLC0415
+    from graspjax import registry as models  # noqa: PLC0415
 
     if not self.progress and getattr(config, "progress", False):
       # presentation only: the stage key was computed from the config before this

@@ -1,7 +1,7 @@
 """Training the AVN through the soft Fast Analytic Search (issue 20, item 2).
 
 The AVN only ranks anchors: a candidate's pose (the cell centre back-projected at the
-cell's robust depth, the class's anchor rotation; :func:`graspjax.detector.decode`)
+cell's robust depth, the class's anchor rotation; :func:`graspjax.search.detector.decode`)
 does not depend on the network's parameters, only which candidates are ranked first
 does. So a loss that flows from the search to the AVN has to flow through the
 candidates' confidences. For each training image this trainer
@@ -9,7 +9,7 @@ candidates' confidences. For each training image this trainer
 1. decodes the ``top_n`` candidates (per-cell ``top_k`` classes, then the image's best)
    from the AVN's own confidences, exactly as the detector does (the selection is held
    constant for the derivative: it is a discrete choice);
-2. runs the soft FAS (:func:`graspjax.fas.soft_fas`, temperatures ``tau`` metres and
+2. runs the soft FAS (:func:`graspjax.search.soft.soft_fas`, temperatures ``tau`` metres and
    ``count_tau`` points) on the batch's depth and K for them: ``F_i``, the soft
    probability that some ``(w, delta)`` is collision-free and non-empty;
 3. reads the label quality ``q_i`` of each candidate: the friction-valued ground-truth
@@ -31,7 +31,7 @@ a candidate one millimetre from feasible counts more than one buried in the surf
 for candidates no label supports; it ranks "feasible and labelled good" first.
 
 Second experiment, ``learn_dims``: the search's gripper dimensions
-(:class:`graspjax.fas.GripperDims` fields, ``dims = config dims * exp(g)``, ``g``
+(:class:`graspjax.search.fas.GripperDims` fields, ``dims = config dims * exp(g)``, ``g``
 trained with its own Adam at ``dims_learning_rate``) are fitted so that the soft
 feasibility predicts the labels: a class-balanced cross-entropy between ``F_i`` and
 ``q_i > 0`` over the candidates, weighted by ``stop_gradient(w_i)``
@@ -43,13 +43,13 @@ how much bigger (or smaller) a search gripper must be for its verdicts to agree 
 the labels. ``workdir/gripper.json`` gets the learned dimensions and the
 ``graspjax dump --set fas.NAME=VALUE`` overrides that use them.
 
-With every weight 0 and no ``learn_dims`` the step is :func:`graspjax.train.train_step`
+With every weight 0 and no ``learn_dims`` the step is :func:`graspjax.avn.trainer.train_step`
 itself (the same computation, bit for bit): the AVH-only control through this trainer.
 
 Runs are ordinary AVN runs for ``graspjax dump``, ``predict`` and the sweep: their
-``config.json`` carries the key ``softfas`` (:data:`graspjax.train.RUN_EXTENSIONS`), so
-:func:`graspjax.train.load_run_config` returns the :class:`graspjax.train.TrainConfig`
-part and :func:`graspjax.train.restore_for_inference` comes here.
+``config.json`` carries the key ``softfas`` (:data:`graspjax.avn.trainer.RUN_EXTENSIONS`), so
+:func:`graspjax.avn.trainer.load_run_config` returns the :class:`graspjax.avn.trainer.TrainConfig`
+part and :func:`graspjax.avn.trainer.restore_for_inference` comes here.
 """
 
 from __future__ import annotations
@@ -66,12 +66,17 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from graspjax import avn, config as config_lib, detector, fas as fas_lib, labels, losses
-from graspjax import train as train_lib
+from graspjax import config as config_lib
+from graspjax.avn import labels, losses
+from graspjax.avn import network as avn
+from graspjax.avn import trainer as train_lib
 from graspjax.io import atomic_write_text
+from graspjax.search import detector
+from graspjax.search import fas as fas_lib
+from graspjax.search import soft as soft_lib
 
 DIM_FIELDS: tuple[str, ...] = fas_lib.GripperDims._fields
-"""The :class:`graspjax.fas.GripperDims` fields, in the order of the state's log-scales."""
+"""The :class:`graspjax.search.fas.GripperDims` fields, in the order of the state's log-scales."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,16 +92,16 @@ class SoftFASLossConfig:
     tau: soft FAS box-face temperature, m. count_tau: its count temperature, points.
     fas: the search (grid, n_min, ``window`` in pixels of the network image, cell depth
       statistic, occlusion). Candidates whose window does not cover the gripper's search
-      volume (:func:`graspjax.fas.window_origin`) are left out of the expectations.
-    learn_dims: :class:`graspjax.fas.GripperDims` fields to learn (e.g.
+      volume (:func:`graspjax.search.fas.window_origin`) are left out of the expectations.
+    learn_dims: :class:`graspjax.search.fas.GripperDims` fields to learn (e.g.
       ``("height", "finger_width", "depth_base")``; empty: none).
     weight_calibration: weight of the dimensions' calibration cross-entropy.
     dims_learning_rate: Adam learning rate of the dimensions' log-scales.
     init_from: a ``graspjax train`` AVN workdir whose latest params and batch statistics
       start this run (fine-tuning; '' = the usual init). Its model config must match.
     kernel: 'factored' (default): :func:`soft_fas_factored`, the same function as
-      :func:`graspjax.fas.soft_fas` evaluated per axis (about 10x fewer transcendentals);
-      'reference': :func:`graspjax.fas.soft_fas` itself. With ``fas.occlusion_thickness >
+      :func:`graspjax.search.soft.soft_fas` evaluated per axis (about 10x fewer transcendentals);
+      'reference': :func:`graspjax.search.soft.soft_fas` itself. With ``fas.occlusion_thickness >
       0`` the reference is used either way (its occluded segments do not factor).
   """
 
@@ -116,13 +121,13 @@ class SoftFASLossConfig:
 
   @property
   def active(self) -> bool:
-    """Whether the step differs from :func:`graspjax.train.train_step`."""
+    """Whether the step differs from :func:`graspjax.avn.trainer.train_step`."""
     return self.weight_feasibility > 0 or self.weight_quality > 0 or bool(self.learn_dims)
 
 
 @dataclasses.dataclass(frozen=True)
 class SoftFASTrainConfig(train_lib.TrainConfig):
-  """A :class:`graspjax.train.TrainConfig` plus ``softfas`` (:class:`SoftFASLossConfig`)."""
+  """A :class:`graspjax.avn.trainer.TrainConfig` plus ``softfas`` (:class:`SoftFASLossConfig`)."""
 
   softfas: SoftFASLossConfig = SoftFASLossConfig()
 
@@ -149,7 +154,7 @@ class SoftFASTrainConfig(train_lib.TrainConfig):
 
 
 def base_config(config: SoftFASTrainConfig) -> train_lib.TrainConfig:
-  """The :class:`graspjax.train.TrainConfig` part of ``config`` (what inference reads)."""
+  """The :class:`graspjax.avn.trainer.TrainConfig` part of ``config`` (what inference reads)."""
   names = [f.name for f in dataclasses.fields(train_lib.TrainConfig)]
   return train_lib.TrainConfig(**{n: getattr(config, n) for n in names})
 
@@ -159,7 +164,7 @@ def base_config(config: SoftFASTrainConfig) -> train_lib.TrainConfig:
 
 @flax.struct.dataclass
 class SoftFASState:
-  """:class:`graspjax.train.TrainState` plus the gripper's log-scales.
+  """:class:`graspjax.avn.trainer.TrainState` plus the gripper's log-scales.
 
   Attributes: ``step``, ``params``, ``opt_state``, ``batch_stats`` as the AVN's;
   ``gripper`` float32 ``(len(DIM_FIELDS),)`` log-scales of the search's dimensions
@@ -179,7 +184,7 @@ def gripper_optimizer(config: SoftFASTrainConfig) -> optax.GradientTransformatio
 
 
 def init_state(rng: jax.Array, config: SoftFASTrainConfig) -> SoftFASState:
-  """A fresh state (pure): :func:`graspjax.train.init_state` and zero log-scales."""
+  """A fresh state (pure): :func:`graspjax.avn.trainer.init_state` and zero log-scales."""
   base = train_lib.init_state(rng, config)
   gripper = jnp.zeros((len(DIM_FIELDS),), jnp.float32)
   return SoftFASState(step=base.step, params=base.params, opt_state=base.opt_state,
@@ -189,7 +194,7 @@ def init_state(rng: jax.Array, config: SoftFASTrainConfig) -> SoftFASState:
 
 def create_state(config: SoftFASTrainConfig, mesh) -> tuple[SoftFASState, SoftFASState]:
   """``(state, shardings)``, replicated over ``mesh``: the AVN's state as
-  :func:`graspjax.train.create_state` makes it (same values for the same seed), then
+  :func:`graspjax.avn.trainer.create_state` makes it (same values for the same seed), then
   ``softfas.init_from``'s params and batch statistics when set."""
   base, base_shardings = train_lib.create_state(config, mesh)
   replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
@@ -235,14 +240,14 @@ def learn_mask(config: SoftFASTrainConfig) -> np.ndarray:
 
 def _log_slab(a, lo, hi, tau):
   """``log sigmoid((a - lo) / tau) + log sigmoid((hi - a) / tau)`` (one axis of
-  :func:`graspjax.fas._log_in_box`), broadcast."""
+  :func:`graspjax.search.soft._log_in_box`), broadcast."""
   return jax.nn.log_sigmoid((a - lo) / tau) + jax.nn.log_sigmoid((hi - a) / tau)
 
 
 def soft_fas_factored_candidate(depth, K, point, rotation, config: fas_lib.FASConfig,
                                 dims: fas_lib.GripperDims | None = None, tau: float = 1e-3,
-                                count_tau: float = 0.25) -> fas_lib.SoftFASResult:
-  """:func:`graspjax.fas.soft_fas_candidate` (no occlusion) for ONE candidate, factored.
+                                count_tau: float = 0.25) -> soft_lib.SoftFASResult:
+  """:func:`graspjax.search.soft.soft_fas_candidate` (no occlusion) for ONE candidate, factored.
 
   The soft membership of a point in a gripper box is a product of one factor per axis
   (``exp`` of the sum of :func:`_log_slab` terms). Along the approach axis only ``delta``
@@ -252,14 +257,14 @@ def soft_fas_factored_candidate(depth, K, point, rotation, config: fas_lib.FASCo
   factors instead of ``n_d * n_w * P`` box tests (the hard search's ``'factored'`` method,
   with sigmoids). Same function as the reference up to float rounding (tests).
 
-  Args: as :func:`graspjax.fas.soft_fas_candidate` (``depth (H, W)`` with ``H, W >=
-  config.window``; the window origin from :func:`graspjax.fas.window_origin`, constant).
+  Args: as :func:`graspjax.search.soft.soft_fas_candidate` (``depth (H, W)`` with ``H, W >=
+  config.window``; the window origin from :func:`graspjax.search.fas.window_origin`, constant).
 
-  Returns: :class:`graspjax.fas.SoftFASResult`.
+  Returns: :class:`graspjax.search.soft.SoftFASResult`.
   """
   if config.occlusion_thickness > 0:
     raise ValueError("soft_fas_factored_candidate: occlusion_thickness > 0 does not factor; use "
-                     "graspjax.fas.soft_fas_candidate")
+                     "graspjax.search.soft.soft_fas_candidate")
   dims = fas_lib.gripper_dims(config) if dims is None else dims
   point = jnp.asarray(point, jnp.float32)
   rotation = jnp.asarray(rotation, jnp.float32)
@@ -292,19 +297,19 @@ def soft_fas_factored_candidate(depth, K, point, rotation, config: fas_lib.FASCo
     n_collision = n_collision + in_c.sum(-1)[:, None]
   log_f = (jax.nn.log_sigmoid((0.5 - n_collision) / count_tau)
            + jax.nn.log_sigmoid((n_inner - config.n_min + 0.5) / count_tau)).reshape(-1)[jnp.asarray(flat)]
-  weights, feasibility = fas_lib.soft_select(log_f)
+  weights, feasibility = soft_lib.soft_select(log_f)
   widths, deltas = (jnp.asarray(a) for a in fas_lib.search_order(config))
   delta = jnp.sum(weights * deltas)
-  return fas_lib.SoftFASResult(
+  return soft_lib.SoftFASResult(
     feasibility=feasibility, width=jnp.sum(weights * widths), delta=delta,
     translation=point + delta * rotation[:, 0], weights=weights, config_feasibility=jnp.exp(log_f))
 
 
 def soft_fas_factored(depth, K, point, rotation, config: fas_lib.FASConfig,
                       dims: fas_lib.GripperDims | None = None, tau: float = 1e-3,
-                      count_tau: float = 0.25) -> fas_lib.SoftFASResult:
+                      count_tau: float = 0.25) -> soft_lib.SoftFASResult:
   """:func:`soft_fas_factored_candidate` vmapped over ``N`` candidates of one image, as
-  :func:`graspjax.fas.soft_fas` (depth ``(H, W)`` padded to the window; point ``(N, 3)``,
+  :func:`graspjax.search.soft.soft_fas` (depth ``(H, W)`` padded to the window; point ``(N, 3)``,
   rotation ``(N, 3, 3)``)."""
   depth = jnp.asarray(depth, jnp.float32)
   ph, pw = max(0, config.window - depth.shape[0]), max(0, config.window - depth.shape[1])
@@ -327,7 +332,7 @@ def detector_config(config: SoftFASTrainConfig) -> detector.DetectorConfig:
 def label_quality(batch: dict, config: SoftFASTrainConfig, targets: jax.Array,
                   tables: labels.GraspTable | None = None) -> jax.Array:
   """Label quality ``(B, G_H, G_W, V*A)`` in [0, 1]: the friction-valued ground-truth
-  AVH (:attr:`graspjax.labels.LabelConfig.value` ``'friction'``) of the batch's grasp
+  AVH (:attr:`graspjax.avn.labels.LabelConfig.value` ``'friction'``) of the batch's grasp
   tables; ``targets`` itself when the batch carries a ready AVH (random source) or the
   labels are friction-valued already."""
   if "avh" in batch or config.labels.value == "friction":
@@ -360,7 +365,7 @@ def image_terms(logits, depth, K, quality, dims: fas_lib.GripperDims, config: So
   covered = jax.vmap(lambda p, r: fas_lib.window_origin(p, r, K, padded, s.fas)[2])(
     cand["point"], cand["rotation"])
   mask = cand["mask"] & covered
-  search = fas_lib.soft_fas if s.kernel == "reference" or s.fas.occlusion_thickness > 0 else soft_fas_factored
+  search = soft_lib.soft_fas if s.kernel == "reference" or s.fas.occlusion_thickness > 0 else soft_fas_factored
   soft = search(depth, K, cand["point"], cand["rotation"], s.fas, dims, s.tau, s.count_tau)
   out = logits[gy, gx, cls].astype(jnp.float32) / s.temperature
   weight = jax.nn.softmax(jnp.where(mask, out, -1e30)) * mask
@@ -439,7 +444,7 @@ def objective(params, gripper, batch_stats, batch: dict, targets, quality, confi
 
 def train_step(state: SoftFASState, batch: dict, rng: jax.Array, config: SoftFASTrainConfig,
                tables: labels.GraspTable | None = None):
-  """One optimiser step (pure); :func:`graspjax.train.train_step` itself when
+  """One optimiser step (pure); :func:`graspjax.avn.trainer.train_step` itself when
   ``config.softfas`` is inactive.
 
   Returns ``(new_state, metrics)``: the base metrics (``loss`` = the total) plus
@@ -480,7 +485,7 @@ def train_step(state: SoftFASState, batch: dict, rng: jax.Array, config: SoftFAS
 
 def make_train_step(config: SoftFASTrainConfig, shardings: SoftFASState):
   """:func:`train_step` jitted with donated state, the rng folded with the step (as
-  :func:`graspjax.train.make_train_step`)."""
+  :func:`graspjax.avn.trainer.make_train_step`)."""
 
   def step(state, batch, rng, tables=None):
     return train_step(state, batch, jax.random.fold_in(rng, state.step), config, tables)
@@ -502,10 +507,10 @@ def learned_gripper(state: SoftFASState, config: SoftFASTrainConfig) -> dict:
 
 
 def train(config: SoftFASTrainConfig, workdir: str | os.PathLike, **kwargs) -> dict:
-  """Train (or resume) in ``workdir``: :func:`graspjax.train.train` with this module's
+  """Train (or resume) in ``workdir``: :func:`graspjax.avn.trainer.train` with this module's
   state and step (same layout, metrics, checkpoints and evaluation). With
   ``softfas.learn_dims`` also writes ``workdir/gripper.json`` (:func:`learned_gripper`).
-  ``kwargs`` go to :func:`graspjax.train.train`."""
+  ``kwargs`` go to :func:`graspjax.avn.trainer.train`."""
   import json  # noqa: PLC0415
 
   if not isinstance(config, SoftFASTrainConfig):
@@ -527,7 +532,7 @@ def load_run_config(workdir: str | os.PathLike) -> SoftFASTrainConfig:
 
 def restore(workdir: str | os.PathLike, step: int | None = None) -> tuple[SoftFASTrainConfig, SoftFASState]:
   """``(config, state)`` of a run's latest (or ``step``) checkpoint, on the first local device."""
-  from graspjax.checkpoint import restore_on_first_device  # noqa: PLC0415
+  from graspjax.training.checkpoint import restore_on_first_device  # noqa: PLC0415
 
   config = load_run_config(workdir)
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
@@ -536,8 +541,8 @@ def restore(workdir: str | os.PathLike, step: int | None = None) -> tuple[SoftFA
 
 
 def restore_for_inference(workdir: str | os.PathLike, step: int | None = None) -> train_lib.InferenceModel:
-  """The run's AVN as :func:`graspjax.train.restore_for_inference` gives an ordinary run's
-  (its config is the :class:`graspjax.train.TrainConfig` part)."""
+  """The run's AVN as :func:`graspjax.avn.trainer.restore_for_inference` gives an ordinary run's
+  (its config is the :class:`graspjax.avn.trainer.TrainConfig` part)."""
   config, state = restore(workdir, step)
   variables = {"params": state.params, "batch_stats": state.batch_stats}
   return train_lib.InferenceModel(base_config(config), variables)

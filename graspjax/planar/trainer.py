@@ -4,16 +4,16 @@
   model; ``graspjax.config`` overrides and JSON round trip work on them). They reuse
   :class:`graspjax.data.pipeline.PipelineConfig` (frames, crops, colour jitter, the grasp
   tables shipped with every batch: ``data.labels='device'``) and
-  :class:`graspjax.train.OptimConfig`.
+  :class:`graspjax.avn.trainer.OptimConfig`.
 * Labels: each batch's grasp table becomes that image's ground-truth rectangles on device
   (:func:`graspjax.planar.rectangles.table_rects`, graspnetAPI's ``to_rect_grasp_group``
   rule with the network image's K), then GG-CNN maps or Chu anchor labels.
 * :func:`train_step` is pure (``(state, batch, rng) -> (state, metrics)``; the rng is folded
   with the step), jitted with the state donated; data parallel over a ('data',) mesh.
 * :func:`train` ``(config, workdir) -> dict``: resumes from ``workdir/checkpoints``
-  (:class:`graspjax.checkpoint.Checkpointer`: state + grain iterator), writes
+  (:class:`graspjax.training.checkpoint.Checkpointer`: state + grain iterator), writes
   ``config.json`` and ``metrics.jsonl`` (train lines, held-out loss lines), stops on a
-  NaN/inf loss (:class:`graspjax.train.NonFiniteLossError`).
+  NaN/inf loss (:class:`graspjax.avn.trainer.NonFiniteLossError`).
 * :func:`make_predictor` ``(workdir, overrides) -> predict(rgb, depth, K) -> (N, 17)``: a full
   resolution frame in, 6-DoF grasps in its camera frame out (centred crop of the
   network's aspect ratio resized to the network input, as the evaluation pipeline; the
@@ -38,13 +38,19 @@ import numpy as np
 import optax
 
 from graspjax import config as config_lib
-from graspjax import labels as labels_lib
-from graspjax import train as avn_train
+from graspjax.avn import labels as labels_lib
+from graspjax.avn import trainer as avn_train
+from graspjax.avn.trainer import NonFiniteLossError, OptimConfig, TrainState
 from graspjax.data.pipeline import PipelineConfig
 from graspjax.io import atomic_write_text
 from graspjax.planar import chu, ggcnn
-from graspjax.planar.rectangles import RectLabelConfig, Rects, compact_rects, rect_grasps, table_rects
-from graspjax.train import NonFiniteLossError, OptimConfig, TrainState
+from graspjax.planar.rectangles import (
+  RectLabelConfig,
+  Rects,
+  compact_rects,
+  rect_grasps,
+  table_rects,
+)
 
 __all__ = ["GGCNNTrainConfig", "ChuTrainConfig", "train", "train_step", "make_predictor",
            "load_run_config", "restore", "NonFiniteLossError"]
@@ -62,7 +68,7 @@ class GGCNNTrainConfig:
       ``data.labels`` must be 'device'.
     optim: optax Adam and schedule (GG-CNN: Adam, lr 1e-3).
     steps, seed, log_every, eval_every, eval_split, eval_batches, checkpoint_every,
-    keep_checkpoints, mesh_shape, progress: as :class:`graspjax.train.TrainConfig`
+    keep_checkpoints, mesh_shape, progress: as :class:`graspjax.avn.trainer.TrainConfig`
       (evaluation is the held-out loss on ``eval_split``, '' disables).
   """
 
@@ -140,7 +146,7 @@ def init_variables(rng: jax.Array, config: PlanarConfig) -> dict:
 
 
 def init_state(rng: jax.Array, config: PlanarConfig) -> TrainState:
-  """A fresh :class:`graspjax.train.TrainState` (pure)."""
+  """A fresh :class:`graspjax.avn.trainer.TrainState` (pure)."""
   v = init_variables(rng, config)
   return TrainState(step=jnp.zeros((), jnp.int32), params=v["params"],
                     opt_state=avn_train.make_optimizer(config).init(v["params"]),
@@ -268,18 +274,18 @@ def train(config: PlanarConfig, workdir: str | os.PathLike, *, train_iterator=No
           make_eval_iterator=None) -> dict:
   """Train (or resume) a planar model in ``workdir``; returns the final metrics.
 
-  Layout as :func:`graspjax.train.train`: ``config.json``, ``metrics.jsonl``,
+  Layout as :func:`graspjax.avn.trainer.train`: ``config.json``, ``metrics.jsonl``,
   ``checkpoints/<step>/``. ``train_iterator`` / ``make_eval_iterator`` override the data
   (the train iterator must be checkpointable, e.g. a pipeline ``DeviceIterator``).
 
   Returns: ``{'train': last train metrics, 'eval': last held-out summary, 'step': int,
   'state': TrainState}``.
 
-  Raises: :class:`graspjax.train.NonFiniteLossError` on a NaN/inf loss.
+  Raises: :class:`graspjax.avn.trainer.NonFiniteLossError` on a NaN/inf loss.
   """
   from tqdm import tqdm
 
-  from graspjax.checkpoint import Checkpointer, abstract_with_sharding
+  from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
 
   validate(config)
   workdir = Path(workdir)
@@ -360,7 +366,7 @@ def train(config: PlanarConfig, workdir: str | os.PathLike, *, train_iterator=No
 def restore(workdir: str | os.PathLike, step: int | None = None) -> tuple[PlanarConfig, dict]:
   """``(config, {'params', 'batch_stats'})`` of a run's latest (or ``step``) checkpoint, on
   the first local device. Raises FileNotFoundError without config.json or checkpoint."""
-  from graspjax.checkpoint import restore_on_first_device
+  from graspjax.training.checkpoint import restore_on_first_device
 
   config = load_run_config(workdir)
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))

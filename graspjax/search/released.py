@@ -4,7 +4,7 @@ The released code (GouMinghao/rgb_matters, ``convert_grasp`` with
 ``ModelFreeCollisionDetector``; read, not copied; DESIGN.md section 2) replaces the
 paper's search by a cheaper, different one. :func:`released_search` reimplements it as a
 pure JAX function with static shapes, so the detector can run it in place of
-:func:`graspjax.fas.fas` (``DetectorConfig.search = 'released'``). For one image:
+:func:`graspjax.search.fas.fas` (``DetectorConfig.search = 'released'``). For one image:
 
 1. **Search cloud.** Every valid pixel of the depth image back-projected with its K
    (:func:`graspjax.geometry.depth_to_points`), voxel down-sampled at ``config.voxel``
@@ -55,7 +55,7 @@ grid))``. A candidate whose run or box holds more voxels than its buffer is mark
 ``covered=False`` and rejected; the search is exact otherwise (the dropped voxels lie in
 no box).
 
-The output is a :class:`graspjax.fas.FASResult`, so the detector's NMS and output format
+The output is a :class:`graspjax.search.fas.FASResult`, so the detector's NMS and output format
 are unchanged. The slow, obviously-correct numpy twin is
 experiments/benchmarks/released_fas.py (``ReleasedSearch``; its ``from_config`` maps a
 :class:`ReleasedConfig` onto it); tests/test_released.py checks that the two agree.
@@ -70,8 +70,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspjax import fas as fas_lib
 from graspjax import geometry
+from graspjax.search import fas as fas_lib
 
 
 @dataclasses.dataclass(frozen=True)
@@ -436,7 +436,7 @@ def candidate_counts(cloud: VoxelCloud, point, rotation, config: ReleasedConfig)
 
 
 def _candidate(cloud: VoxelCloud, point, rotation, mask, score, config: ReleasedConfig):
-  """The released search for ONE candidate -> :class:`graspjax.fas.FASResult` fields."""
+  """The released search for ONE candidate -> :class:`graspjax.search.fas.FASResult` fields."""
   point = jnp.asarray(point, jnp.float32)
   rotation = jnp.asarray(rotation, jnp.float32)
   n_occ, n_inner, fits = candidate_counts(cloud, point, rotation, config)
@@ -471,7 +471,7 @@ def released_search(depth, K, point, rotation, config: ReleasedConfig, mask=None
     config: static :class:`ReleasedConfig`.
     mask: ``(N,)`` bool (default all True); score: ``(N,)`` (default ones).
 
-  Returns: :class:`graspjax.fas.FASResult` with leading shape ``(N,)``: ``delta`` is the
+  Returns: :class:`graspjax.search.fas.FASResult` with leading shape ``(N,)``: ``delta`` is the
   chosen shift (along ``config.shift``), ``translation = p + delta * axis``, ``covered``
   False when the image's voxels or the candidate's nearby voxels did not fit their
   buffers, ``depth = config.grasp_depth``.

@@ -18,17 +18,17 @@ import importlib
 from typing import Any, Callable
 
 TRAINERS: dict[str, str] = {
-  "graspjax.train.TrainConfig": "graspjax.train:train",
-  "graspjax.softfas_train.SoftFASTrainConfig": "graspjax.softfas_train:train",  # AVN + soft-FAS loss
-  "graspjax.pointnet.train.PointNetTrainConfig": "graspjax.pointnet.train:train",
-  "graspjax.planar.train.GGCNNTrainConfig": "graspjax.planar.train:train",
-  "graspjax.planar.train.ChuTrainConfig": "graspjax.planar.train:train",
+  "graspjax.avn.trainer.TrainConfig": "graspjax.avn.trainer:train",
+  "graspjax.avn.softfas_trainer.SoftFASTrainConfig": "graspjax.avn.softfas_trainer:train",  # AVN + soft-FAS loss
+  "graspjax.pointnet.trainer.PointNetTrainConfig": "graspjax.pointnet.trainer:train",
+  "graspjax.planar.trainer.GGCNNTrainConfig": "graspjax.planar.trainer:train",
+  "graspjax.planar.trainer.ChuTrainConfig": "graspjax.planar.trainer:train",
 }
 
 PREDICTORS: dict[str, str] = {
-  "pointnet": "graspjax.pointnet.train:make_predictor",  # Fang et al.'s point-cloud network
-  "ggcnn": "graspjax.planar.train:make_predictor",       # GG-CNN (planar, depth)
-  "chu": "graspjax.planar.train:make_predictor",         # Chu et al. (planar, RGD)
+  "pointnet": "graspjax.pointnet.trainer:make_predictor",  # Fang et al.'s point-cloud network
+  "ggcnn": "graspjax.planar.trainer:make_predictor",       # GG-CNN (planar, depth)
+  "chu": "graspjax.planar.trainer:make_predictor",         # Chu et al. (planar, RGD)
 }
 
 

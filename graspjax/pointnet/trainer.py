@@ -2,7 +2,7 @@
 
 * :class:`PointNetTrainConfig` composes :class:`~graspjax.pointnet.model.PointNetConfig`,
   :class:`~graspjax.pointnet.targets.TargetConfig`, :class:`DataConfig`,
-  :class:`LossConfig`, :class:`graspjax.train.OptimConfig` and
+  :class:`LossConfig`, :class:`graspjax.avn.trainer.OptimConfig` and
   :class:`~graspjax.pointnet.decode.DecodeConfig`. Config files
   (experiments/configs/train_pointnet_*.py) return one from ``get_config(arg)``.
 * :func:`loss_fn` is the baseline's ``get_loss``: objectness cross-entropy + view-score
@@ -39,6 +39,8 @@ import numpy as np
 import optax
 
 from graspjax import config as config_lib
+from graspjax.avn import trainer as avn_train
+from graspjax.avn.trainer import OptimConfig, TrainState
 from graspjax.io import atomic_write_text
 from graspjax.pointnet import decode as decode_lib
 from graspjax.pointnet import model as model_lib
@@ -46,8 +48,6 @@ from graspjax.pointnet import targets as targets_lib
 from graspjax.pointnet.decode import DecodeConfig
 from graspjax.pointnet.model import PointNetConfig
 from graspjax.pointnet.targets import TargetConfig
-from graspjax import train as avn_train
-from graspjax.train import OptimConfig, TrainState
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,7 +127,7 @@ class PointNetTrainConfig:
 
 
 def learning_rate_schedule(config: PointNetTrainConfig):
-  """``step -> lr``: piecewise constant at ``lr_boundaries``, else graspjax.train's schedule."""
+  """``step -> lr``: piecewise constant at ``lr_boundaries``, else graspjax.avn.trainer's schedule."""
   o = config.optim
   if not config.lr_boundaries:
     return avn_train.learning_rate_schedule(config)
@@ -140,7 +140,7 @@ def learning_rate_schedule(config: PointNetTrainConfig):
 
 
 def make_optimizer(config: PointNetTrainConfig) -> optax.GradientTransformation:
-  """graspjax.train's optimizer on :func:`learning_rate_schedule`."""
+  """graspjax.avn.trainer's optimizer on :func:`learning_rate_schedule`."""
   return avn_train.make_optimizer(config, learning_rate_schedule(config))
 
 
@@ -240,7 +240,7 @@ def loss_fn(params, batch_stats, batch: dict, config: PointNetTrainConfig, train
 
 
 def init_state(rng: jax.Array, config: PointNetTrainConfig) -> TrainState:
-  """A fresh :class:`graspjax.train.TrainState` (pure)."""
+  """A fresh :class:`graspjax.avn.trainer.TrainState` (pure)."""
   variables = model_lib.init(rng, config.model)
   params = variables["params"]
   return TrainState(step=jnp.zeros((), jnp.int32), params=params,
@@ -414,7 +414,7 @@ def load_run_config(workdir) -> PointNetTrainConfig:
 
 
 def _abstract_state(config: PointNetTrainConfig):
-  from graspjax.checkpoint import abstract_with_sharding
+  from graspjax.training.checkpoint import abstract_with_sharding
 
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
   sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
@@ -432,11 +432,11 @@ def train(config: PointNetTrainConfig, workdir: str | os.PathLike, *, batches=No
     batches: optional iterable of batches to use instead of the dataset stream
       (tests); it is not checkpointed.
 
-  Raises: :class:`graspjax.train.NonFiniteLossError` on a NaN/inf loss.
+  Raises: :class:`graspjax.avn.trainer.NonFiniteLossError` on a NaN/inf loss.
   """
   from tqdm import tqdm
 
-  from graspjax.checkpoint import Checkpointer
+  from graspjax.training.checkpoint import Checkpointer
 
   config.validate()
   workdir = Path(workdir)
@@ -512,7 +512,7 @@ def train(config: PointNetTrainConfig, workdir: str | os.PathLike, *, batches=No
 
 def restore(workdir, overrides=()) -> tuple[PointNetTrainConfig, dict]:
   """``(config with overrides applied, variables)`` of a run's newest checkpoint."""
-  from graspjax.checkpoint import Checkpointer
+  from graspjax.training.checkpoint import Checkpointer
 
   config = config_lib.apply_overrides(load_run_config(workdir), overrides)
   with Checkpointer(Path(workdir) / "checkpoints") as ckpt:

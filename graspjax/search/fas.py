@@ -1,6 +1,6 @@
-"""Fast Analytic Search (FAS): candidate (point, rotation) -> 7-DoF grasp, and a soft FAS.
+"""Fast Analytic Search (FAS): candidate (point, rotation) -> 7-DoF grasp (the hard search).
 
-The search, as the paper states it (DESIGN.md section 1). For one candidate with
+The search, as the paper states it (docs/method.md, "Fast Analytic Search"). For one candidate with
 contact point ``p`` (the cell's robust depth back-projected through the cell pixel) and
 rotation ``R`` (columns [approach ``a``, closing, height]; built from the candidate's
 (view, angle) by :func:`graspjax.geometry.viewpoint_to_matrix`):
@@ -14,7 +14,7 @@ rotation ``R`` (columns [approach ``a``, closing, height]; built from the candid
   A candidate without survivors is invalid.
 
 Gripper geometry. The boxes are exactly the official metric's (graspnetAPI
-``eval_utils.collision_detection``; GRASPNET.md step 5), defined once in
+``eval_utils.collision_detection``; docs/metric.md, step 5), defined once in
 :mod:`graspjax.gripper` (shared with the evaluator), in the gripper frame
 ``p' = R^T (q - t)`` with ``d = config.grasp_depth``, ``h = config.height``,
 ``f = config.finger_width``, ``b = config.depth_base`` and all boxes ``|z| < h/2``:
@@ -47,38 +47,13 @@ compacts the points inside the search volume into ``config.max_points`` rows
 ``O(candidates * (window^2 + max_points * (widths + deltas)))``, independent of the
 image size.
 
-Occlusion (``config.occlusion_thickness = t > 0``; off by default). A depth image shows
-only the front of the scene; the metric checks the fingers against the whole objects.
-The occlusion-aware search counts the space behind each valid depth pixel, along its
-camera ray, as occupied from the observed depth ``z`` to ``z + t`` (``t = inf``: all of
-it): pixel ``q`` contributes the segment ``R^T (q - p) + s * R^T q / q_z``,
-``0 <= s <= t`` in the gripper frame (:func:`window_rays`), and a ``(w, delta)`` also
-collides when one of these segments meets a finger, the palm or the corridor (open
-boxes, as the metric's). The test is exact per pixel, not sampled: the part of a
-segment inside an axis-aligned box is an interval of ``s`` per axis
-(:func:`segment_interval`), and the segment meets the box iff the intersection of the
-three with ``[0, t]`` is non-empty (:func:`_occlusion_grid`, factored over widths and
-deltas like the point counts). It is the same per-pixel discretisation as the point
-test (each pixel's ray is one sample of the surface): the segment contains its observed
-point, so ``t -> 0`` is the plain search, and a larger ``t`` only rejects more. The
-grasp-space (emptiness) test still counts observed points only. The window argument
-above still holds (a pixel whose ray meets the search volume projects inside its
-rectangle); the compaction keeps the pixels whose segment meets the search volume
-(:func:`compact_occlusion_volume`), so ``max_points`` bounds those.
+Occlusion (``config.occlusion_thickness = t > 0``; off by default): the space behind each
+valid depth pixel counts as occupied to ``t`` behind the surface; the exact per-pixel
+segment test is :mod:`graspjax.search.occlusion`. The grasp-space (emptiness) test still
+counts observed points only, and the compaction keeps the pixels whose segment meets the
+search volume (:func:`compact_occlusion_volume`), so ``max_points`` bounds those.
 
-Soft FAS (:func:`soft_fas`): every point-in-box test becomes a product of sigmoids of
-signed distances to the box faces (temperature ``tau``, metres); the collision and
-grasp-space counts become sums of these soft memberships, each turned into a
-feasibility by a sigmoid with temperature ``count_tau`` (points); the selection "first
-feasible (w, delta) in priority order" becomes a softmax over the configurations with
-logits ``log f_k + sum_{j before k} log(1 - f_j)`` (the log-probability that ``k`` is the
-first feasible configuration). The expected width and delta, and the feasibility
-``1 - prod_k (1 - f_k)``, are differentiable w.r.t. the depth map, the pose (``p``,
-``R``) and the gripper dimensions (:class:`GripperDims`). As ``tau, count_tau -> 0``
-the soft choice is the hard one. With occlusion on, a pixel's soft membership in a
-finger / palm / corridor box is the largest soft point membership along its occluded
-segment (:func:`_soft_segment_in_box`), which tends to the hard segment test as
-``tau -> 0``.
+The soft, differentiable twin of this search is :mod:`graspjax.search.soft`.
 
 Everything here is pure and jit/vmap-safe; configs are static (hashable) arguments.
 """
@@ -94,6 +69,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from graspjax import geometry, gripper
+from graspjax.search import occlusion as occlusion_lib
 
 
 def _grid(lo: float, hi: float, step: float) -> tuple[float, ...]:
@@ -471,58 +447,6 @@ def _compact(columns, inside, m: int):
   return out, jnp.arange(m) < count, count <= m
 
 
-# ------------------------------------------------------------ occluded volume
-
-_PARALLEL = 1e-6  # |direction component| below this: the segment is parallel to that slab
-_FAR = 1e4  # m along a segment: "never" (finite, so that no inf - inf appears)
-
-
-def segment_interval(start, direction, lo, hi):
-  """Where a segment ``start + s * direction`` lies inside an open axis-aligned box.
-
-  Args:
-    start, direction: ``(..., 3)`` (broadcastable; gripper frame, m and m per m of depth).
-    lo, hi: ``(..., 3)`` box bounds (broadcastable against ``start``).
-
-  Returns: ``(first, last)``, ``(...)`` each: ``lo < start + s * direction < hi`` holds
-  exactly for ``first < s < last`` (an empty interval when ``first >= last``). A
-  component with ``|direction| < 1e-6`` is treated as parallel to its slab (the whole
-  line inside or outside it, by ``start``): over the at most 1 m of a segment that
-  matters, an error below 1e-6 m.
-  """
-  first, last = _slab_interval(start[..., 0], direction[..., 0], lo[..., 0], hi[..., 0])
-  for j in (1, 2):
-    f, l = _slab_interval(start[..., j], direction[..., j], lo[..., j], hi[..., j])
-    first, last = jnp.maximum(first, f), jnp.minimum(last, l)
-  return first, last
-
-
-def _slab_interval(a, d, lo, hi):
-  """Open interval of ``s`` with ``lo < a + s d < hi`` (one axis), as ``(first, last)``."""
-  moving = jnp.abs(d) >= _PARALLEL
-  safe = jnp.where(moving, d, 1.0)
-  s_lo, s_hi = (lo - a) / safe, (hi - a) / safe
-  inside = (a > lo) & (a < hi)
-  first = jnp.where(moving, jnp.minimum(s_lo, s_hi), jnp.where(inside, -_FAR, _FAR))
-  last = jnp.where(moving, jnp.maximum(s_lo, s_hi), jnp.where(inside, _FAR, -_FAR))
-  return first, last
-
-
-def window_rays(channels, valid, v0, u0, rotation, window_hw):
-  """The window's camera rays in the gripper frame, ``R^T q / q_z`` (so the point at
-  depth ``q_z + s`` on pixel ``q``'s ray is ``R^T (q - p) + s * ray``).
-
-  Args: as :func:`window_gripper_frame`. Returns ``(rows * cols, 3)`` (0 where invalid).
-  """
-  rows, cols = window_hw
-  c = jax.lax.dynamic_slice(channels, (0, v0, u0), (3, rows, cols)).reshape(3, -1)
-  ok = jax.lax.dynamic_slice(valid, (v0, u0), (rows, cols)).reshape(-1)
-  z = jnp.where(ok, c[2], 1.0)
-  r = [jnp.where(ok, c[i] / z, 0.0) for i in range(3)]
-  return jnp.stack([r[0] * rotation[0, j] + r[1] * rotation[1, j] + r[2] * rotation[2, j]
-                    for j in range(3)], -1)
-
-
 def compact_occlusion_volume(local, rays, valid, config: FASConfig):
   """:func:`compact_search_volume` for the occlusion-aware search: keep the pixels whose
   occluded segment (depth ``z`` to ``z + config.occlusion_thickness``, which includes the
@@ -535,67 +459,19 @@ def compact_occlusion_volume(local, rays, valid, config: FASConfig):
   ``fits``.
   """
   lo, hi = _search_box_f32(config)
-  first, last = segment_interval(local, rays, jnp.asarray(lo), jnp.asarray(hi))
+  first, last = occlusion_lib.segment_interval(local, rays, jnp.asarray(lo), jnp.asarray(hi))
   t = jnp.float32(config.occlusion_thickness)
   inside = valid & (jnp.maximum(first, 0.0) < jnp.minimum(last, t))
   (buf, rbuf), bvalid, fits = _compact((local, rays), inside, config.max_points)
   return buf, rbuf, bvalid, fits
 
 
-def _occlusion_grid(local, rays, valid, widths_grid, deltas_grid, config: FASConfig):
-  """Whether the occluded volume meets the gripper's body, ``(n_d, n_w)`` bool.
-
-  Pixel ``i``'s occluded segment is ``local_i + s * rays_i``, ``0 <= s <= t``
-  (``t = config.occlusion_thickness``; ``s`` is depth behind the observed surface, m).
-  For an open box the ``s`` inside it form an open interval per axis
-  (:func:`segment_interval`); the segment meets the box iff the intersection of these
-  with ``[0, t]`` is non-empty, i.e. (for ``t > 0``) ``max(first, 0) < min(last, t)``.
-  Factored like :func:`_counts_factored`: the ``z`` slab and ``[0, t]`` depend on the
-  pixel only, the ``x`` intervals on ``delta`` only, the ``y`` intervals on ``w`` only;
-  the ``(n_d, n_w, P)`` combination is one max, one min and one compare per box.
-  Boxes: the two fingers, the palm and (when on) the corridor; all of them are the
-  metric's open boxes (:mod:`graspjax.gripper`).
-  """
-  h2, f, b, d = config.height / 2, config.finger_width, config.depth_base, config.grasp_depth
-  t = jnp.float32(config.occlusion_thickness)
-  ax, ay, az = local[:, 0], local[:, 1], local[:, 2]
-  rx, ry, rz = rays[:, 0], rays[:, 1], rays[:, 2]
-  z_first, z_last = _slab_interval(az, rz, -h2, h2)  # (P,)
-  z_first = jnp.where(valid, jnp.maximum(z_first, 0.0), _FAR)  # with [0, t]; invalid: empty
-  z_last = jnp.minimum(z_last, t)
-  dl = deltas_grid[:, None]  # (n_d, 1)
-  fx_first, fx_last = _slab_interval(ax[None], rx[None], dl - b, dl + d)  # fingers' x, (n_d, P)
-  px_first, px_last = _slab_interval(ax[None], rx[None], dl - (b + f), dl - b)  # palm's x
-  fx_first, fx_last = jnp.maximum(fx_first, z_first), jnp.minimum(fx_last, z_last)
-  px_first, px_last = jnp.maximum(px_first, z_first), jnp.minimum(px_last, z_last)
-  half = widths_grid[:, None] / 2  # (n_w, 1)
-  a_y, r_y = ay[None], ry[None]
-  left = _slab_interval(a_y, r_y, -(half + f), -half)  # (n_w, P)
-  right = _slab_interval(a_y, r_y, half, half + f)
-  palm = _slab_interval(a_y, r_y, -(half + f), half + f)
-
-  def meets(x_first, x_last, y):
-    return jnp.maximum(x_first[:, None], y[0][None]) < jnp.minimum(x_last[:, None], y[1][None])
-
-  hit = (meets(fx_first, fx_last, left) | meets(fx_first, fx_last, right)
-         | meets(px_first, px_last, palm)).any(-1)  # (n_d, n_w)
-  if config.corridor_length > 0:
-    back = -(b + f)
-    c_first, c_last = _slab_interval(ax[None], rx[None], dl + back - config.corridor_length, dl + back)
-    cy = _slab_interval(ay, ry, -config.corridor_width / 2, config.corridor_width / 2)
-    cz = _slab_interval(az, rz, -config.corridor_height / 2, config.corridor_height / 2)
-    c_first = jnp.maximum(jnp.maximum(c_first, cy[0]), jnp.maximum(cz[0], 0.0))
-    c_last = jnp.minimum(jnp.minimum(c_last, cy[1]), jnp.minimum(cz[1], t))
-    corridor = (valid & (c_first < c_last)).any(-1)  # (n_d,)
-    hit = hit | corridor[:, None]
-  return hit
-
 
 def _check(local, valid, width, delta, config: FASConfig):
   """One ``(w, delta)`` for one candidate: ``(feasible, n_collision, n_inner)``.
 
   ``local``: ``(P, 3)`` points in the gripper frame at ``delta = 0`` (``R^T (q - p)``).
-  The masks are the metric's, :func:`graspjax.gripper.boxes` (GRASPNET.md step 5).
+  The masks are the metric's, :func:`graspjax.gripper.boxes` (docs/metric.md, step 5).
   """
   q = jnp.stack([local[:, 0] - delta, local[:, 1], local[:, 2]], -1)
   f, b = config.finger_width, config.depth_base
@@ -698,7 +574,7 @@ def _candidate_grid(channels, valid_image, K, point, rotation, config: FASConfig
   window_hw = window_shape(config, valid_image.shape)
   local, valid = window_gripper_frame(channels, valid_image, v0, u0, point, rotation, window_hw)
   occlusion = config.occlusion_thickness > 0
-  rays = window_rays(channels, valid_image, v0, u0, rotation, window_hw) if occlusion else None
+  rays = occlusion_lib.window_rays(channels, valid_image, v0, u0, rotation, window_hw) if occlusion else None
   if config.max_points > 0:
     if occlusion:
       local, rays, valid, fits = compact_occlusion_volume(local, rays, valid, config)
@@ -718,7 +594,7 @@ def _candidate_grid(channels, valid_image, K, point, rotation, config: FASConfig
     raise ValueError(f"FASConfig.method must be 'factored' or 'grid', got {config.method!r}")
   collides = n_collision > 0
   if occlusion:
-    hidden = _occlusion_grid(local, rays, valid, jnp.asarray(uw), jnp.asarray(ud), config)
+    hidden = occlusion_lib.occlusion_grid(local, rays, valid, jnp.asarray(uw), jnp.asarray(ud), config)
     collides = collides | hidden.reshape(-1)[jnp.asarray(flat)]
   feasible = ~collides & (n_inner >= config.n_min)
   return feasible, collides, n_inner.astype(jnp.int32), covered
@@ -860,164 +736,3 @@ def cell_depths(depth, grid_hw, statistic: str = "median"):
   return jnp.where(n > 0, out, 0.0)
 
 
-# ------------------------------------------------------------------------ soft FAS
-
-
-class SoftFASResult(NamedTuple):
-  """Per-candidate soft FAS output.
-
-  Attributes:
-    feasibility: soft probability that some ``(w, delta)`` is feasible, in [0, 1].
-    width, delta: expected width / delta under the selection softmax, m.
-    translation: ``(..., 3)`` ``p + delta * approach``.
-    weights: ``(..., n_w * n_d)`` selection softmax in :func:`search_order` order.
-    config_feasibility: ``(..., n_w * n_d)`` soft feasibility of each configuration.
-  """
-
-  feasibility: jax.Array
-  width: jax.Array
-  delta: jax.Array
-  translation: jax.Array
-  weights: jax.Array
-  config_feasibility: jax.Array
-
-
-def _log_in_box(q, lo, hi, tau):
-  """Sum over axes of log sigmoid of the signed distances to both faces: ``(P,)``."""
-  return (jax.nn.log_sigmoid((q - lo) / tau) + jax.nn.log_sigmoid((hi - q) / tau)).sum(-1)
-
-
-def _soft_check(local, valid, width, delta, dims: GripperDims, n_min, tau, count_tau,
-                use_corridor: bool, rays=None, thickness: float = 0.0):
-  """Soft feasibility logit pieces of one ``(w, delta)``: ``log f``.
-
-  With ``rays`` (occlusion on, ``thickness > 0``), a pixel's membership in a finger, the
-  palm or the corridor is the largest along its occluded segment (:func:`_soft_segment_in_box`)."""
-  x = local[:, 0] - delta
-  q = jnp.stack([x, local[:, 1], local[:, 2]], -1)
-  v = valid.astype(q.dtype)
-  corridor = (dims.corridor_length, dims.corridor_width, dims.corridor_height) if use_corridor else (None,) * 3
-  bounds = gripper.box_bounds(width, dims.grasp_depth, dims.height, dims.finger_width, dims.depth_base,
-                              *corridor)
-
-  def box(name):
-    lo, hi = bounds[name]
-    return jnp.exp(_log_in_box(q, lo, hi, tau)) * v
-
-  def body(name):
-    if rays is None:
-      return box(name)
-    lo, hi = bounds[name]
-    return _soft_segment_in_box(q, rays, lo, hi, thickness, tau) * v
-
-  n_collision = (body("left") + body("right") + body("bottom")).sum()
-  if use_corridor:
-    n_collision = n_collision + body("approach").sum()
-  n_inner = box("inner").sum()
-  return (jax.nn.log_sigmoid((0.5 - n_collision) / count_tau)
-          + jax.nn.log_sigmoid((n_inner - n_min + 0.5) / count_tau))
-
-
-def _soft_segment_in_box(q, rays, lo, hi, thickness, tau, newton_steps: int = 4):
-  """Soft membership ``(P,)`` of each pixel's occluded segment ``q + s * ray``,
-  ``0 <= s <= thickness``, in the box ``(lo, hi)``: the largest soft point membership
-  (:func:`_log_in_box`) along the segment, ``max_s m(s)``.
-
-  ``log m(s)`` is a sum of log-sigmoids of affine functions of ``s``, so concave: its
-  maximiser ``s*`` is found by safeguarded Newton steps (at most ``3 tau`` each, kept in
-  ``[0, thickness]``) from the middle of the segment's part inside the box
-  (:func:`segment_interval`; the middle of the gap where it misses). ``s*`` is held
-  constant for the derivative (the envelope theorem: at a maximum, moving ``s*`` does
-  not change the value to first order), so the gradient is that of the membership of
-  the point ``q + s* ray``. As ``tau -> 0`` the value is 1 exactly when the segment
-  meets the open box (the hard test of :func:`_occlusion_grid`), else 0."""
-  first, last = segment_interval(q, rays, lo, hi)
-  t = jnp.float32(thickness)
-  qs, rs = jax.lax.stop_gradient(q), jax.lax.stop_gradient(rays)
-  los, his = jax.lax.stop_gradient(lo), jax.lax.stop_gradient(hi)
-  s = jax.lax.stop_gradient(jnp.clip(0.5 * (jnp.maximum(first, 0.0) + jnp.minimum(last, t)), 0.0, t))
-  slope = rs / tau  # d u / d s of the lower-face argument, per axis
-  for _ in range(newton_steps):
-    x = qs + s[:, None] * rs
-    u1, u2 = (x - los) / tau, (his - x) / tau
-    g1 = jnp.sum(slope * (jax.nn.sigmoid(-u1) - jax.nn.sigmoid(-u2)), -1)
-    c1, c2 = jax.nn.sigmoid(u1) * jax.nn.sigmoid(-u1), jax.nn.sigmoid(u2) * jax.nn.sigmoid(-u2)
-    g2 = jnp.sum(slope * slope * (c1 + c2), -1)  # -(second derivative) >= 0
-    step = jnp.clip(g1 / jnp.maximum(g2, 1e-30), -3 * tau, 3 * tau)
-    s = jnp.clip(s + step, 0.0, t)
-  return jnp.exp(_log_in_box(q + s[:, None] * rays, lo, hi, tau))
-
-
-def _log1mexp(x):
-  """``log(1 - exp(x))`` for ``x <= 0``, stable (clamped just below 0)."""
-  x = jnp.minimum(x, -1e-6)
-  return jnp.where(x > -0.693, jnp.log(-jnp.expm1(x)), jnp.log1p(-jnp.exp(x)))
-
-
-def soft_select(log_f):
-  """Softmax selection of the first feasible configuration in priority order.
-
-  Args:
-    log_f: ``(K,)`` log soft feasibility of each configuration, in priority order.
-
-  Returns: ``(weights (K,), feasibility ())``: ``softmax(log f_k + sum_{j<k} log(1-f_j))``
-  and ``1 - prod_k (1 - f_k)``.
-  """
-  log_not = _log1mexp(log_f)
-  before = jnp.cumsum(log_not) - log_not  # sum over j < k
-  logits = log_f + before
-  weights = jax.nn.softmax(logits)
-  feasibility = -jnp.expm1(jnp.sum(log_not))
-  return weights, feasibility
-
-
-def soft_fas_candidate(depth, K, point, rotation, config: FASConfig, dims: GripperDims | None = None,
-                       tau: float = 1e-3, count_tau: float = 0.25, origin=None) -> SoftFASResult:
-  """Soft (differentiable) FAS for ONE candidate.
-
-  Args:
-    depth: ``(H, W)`` metres (``H, W >= config.window``); K ``(3, 3)``.
-    point: ``(3,)`` contact point ``p``; rotation ``(3, 3)``.
-    config: static :class:`FASConfig` (grid, n_min, window, corridor on/off).
-    dims: :class:`GripperDims` (default: the config's), differentiable.
-    tau: box-face temperature, m. count_tau: count temperature, points.
-    origin: optional ``(v0, u0)`` of the window (default: :func:`window_origin`,
-      treated as a constant).
-
-  Returns: :class:`SoftFASResult` (scalars, ``translation (3,)``, weights ``(K,)``).
-  """
-  dims = gripper_dims(config) if dims is None else dims
-  point = jnp.asarray(point, jnp.float32)
-  rotation = jnp.asarray(rotation, jnp.float32)
-  K = jnp.asarray(K, jnp.float32)
-  if origin is None:
-    v0, u0, _ = window_origin(jax.lax.stop_gradient(point), jax.lax.stop_gradient(rotation),
-                              jax.lax.stop_gradient(K), depth.shape, config)
-  else:
-    v0, u0 = origin
-  pts, valid = window_points(depth, K, v0, u0, config.window)
-  local = (pts - point) @ rotation
-  rays = None
-  if config.occlusion_thickness > 0:  # pixel rays from the pixel grid (independent of depth)
-    ones = jnp.ones((config.window, config.window), jnp.float32)
-    rays = window_points(ones, K, v0, u0, config.window)[0] @ rotation
-  widths, deltas = (jnp.asarray(a) for a in search_order(config))
-  log_f = jax.vmap(lambda w, d: _soft_check(local, valid, w, d, dims, config.n_min, tau, count_tau,
-                                            config.corridor_length > 0, rays,
-                                            config.occlusion_thickness))(widths, deltas)
-  weights, feasibility = soft_select(log_f)
-  delta = jnp.sum(weights * deltas)
-  return SoftFASResult(
-    feasibility=feasibility, width=jnp.sum(weights * widths), delta=delta,
-    translation=point + delta * rotation[:, 0], weights=weights,
-    config_feasibility=jnp.exp(log_f),
-  )
-
-
-def soft_fas(depth, K, point, rotation, config: FASConfig, dims: GripperDims | None = None,
-             tau: float = 1e-3, count_tau: float = 0.25) -> SoftFASResult:
-  """:func:`soft_fas_candidate` vmapped over ``N`` candidates of one image
-  (point ``(N, 3)``, rotation ``(N, 3, 3)``; dims shared)."""
-  depth = _pad_to_window(jnp.asarray(depth, jnp.float32), config.window)
-  return jax.vmap(lambda p, r: soft_fas_candidate(depth, K, p, r, config, dims, tau, count_tau))(
-    point, rotation)

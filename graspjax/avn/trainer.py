@@ -2,9 +2,9 @@
 
 The same code runs on one CPU, on 8 fake CPU devices, on one GPU and on many hosts:
 
-* :class:`TrainConfig` composes :class:`graspjax.avn.AVNConfig`,
-  :class:`graspjax.labels.LabelConfig`, :class:`graspjax.data.pipeline.PipelineConfig`,
-  :class:`graspjax.losses.LossConfig` and :class:`OptimConfig` (optax Adam with the
+* :class:`TrainConfig` composes :class:`graspjax.avn.network.AVNConfig`,
+  :class:`graspjax.avn.labels.LabelConfig`, :class:`graspjax.data.pipeline.PipelineConfig`,
+  :class:`graspjax.avn.losses.LossConfig` and :class:`OptimConfig` (optax Adam with the
   paper's schedule by default: lr 1e-3, / 10 every 20k steps, 60k steps, batch 16).
 * :class:`TrainState` ``(step, params, opt_state, batch_stats)`` is a pytree. Its shapes
   come from ``jax.eval_shape``; the shardings (replicated over the mesh) are derived
@@ -19,7 +19,7 @@ The same code runs on one CPU, on 8 fake CPU devices, on one GPU and on many hos
   all-reduce, and BatchNorm statistics are over the global batch, so 1 device and N
   devices compute the same step.
 * :func:`train` is the loop: resume from the latest checkpoint (params, optimizer
-  state, batch stats, step and the grain iterator, via :mod:`graspjax.checkpoint`),
+  state, batch stats, step and the grain iterator, via :mod:`graspjax.training.checkpoint`),
   JSON-lines metrics from process 0, a tqdm bar, a clear stop on a NaN/inf loss,
   periodic held-out AVH evaluation (precision / recall at the top-k classes per cell).
   The resolved config is written to ``workdir/config.json``.
@@ -53,7 +53,10 @@ import numpy as np
 import optax
 from jax.sharding import NamedSharding, PartitionSpec
 
-from graspjax import avn, config as config_lib, geometry, labels, losses
+from graspjax import config as config_lib
+from graspjax import geometry
+from graspjax.avn import labels, losses
+from graspjax.avn import network as avn
 from graspjax.data import pipeline
 from graspjax.data.pipeline import PipelineConfig
 from graspjax.io import atomic_write_text
@@ -562,7 +565,7 @@ def write_config(workdir: Path, config: TrainConfig) -> None:
 
 
 RUN_EXTENSIONS: dict[str, str] = {
-  "softfas": "graspjax.softfas_train:restore_for_inference",
+  "softfas": "graspjax.avn.softfas_trainer:restore_for_inference",
 }
 """Top-level ``config.json`` keys of AVN runs whose trainer extends this one (a
 :class:`TrainConfig` subclass adding that field, with its own checkpointed state) ->
@@ -610,7 +613,7 @@ def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=Non
       that carry ``table_index``; default (None): loaded by :func:`load_label_tables`
       when ``data.labels == 'store'``.
     make_state, make_step: for trainers that extend the AVN's (a
-      :class:`TrainConfig` subclass, e.g. :mod:`graspjax.softfas_train`): ``make_state
+      :class:`TrainConfig` subclass, e.g. :mod:`graspjax.avn.softfas_trainer`): ``make_state
       (config, mesh) -> (state, shardings)`` (default :func:`create_state`) and
       ``make_step(config, shardings) -> step`` (default :func:`make_train_step`). The
       state must carry ``step``, ``params`` and ``batch_stats`` (what evaluation reads).
@@ -619,7 +622,7 @@ def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=Non
   """
   from tqdm import tqdm
 
-  from graspjax.checkpoint import Checkpointer, abstract_with_sharding
+  from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
 
   config.validate()
   workdir = Path(workdir)
@@ -702,7 +705,7 @@ class InferenceModel(NamedTuple):
   variables: dict
 
   def apply(self, inputs):
-    """Logits ``(B, G_H, G_W, V*A)`` of a batch (see :func:`graspjax.avn.apply`), eval mode."""
+    """Logits ``(B, G_H, G_W, V*A)`` of a batch (see :func:`graspjax.avn.network.apply`), eval mode."""
     return _apply_eval(self.variables, inputs, self.config.model)
 
   def predict_avh(self, rgb, depth=None, K=None) -> jnp.ndarray:
@@ -731,7 +734,7 @@ def restore_for_inference(workdir: str | os.PathLike, step: int | None = None) -
   Arrays come back on the first local device. Raises FileNotFoundError when
   ``workdir`` has no config.json or no checkpoint.
   """
-  from graspjax.checkpoint import Checkpointer, abstract_with_sharding
+  from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
 
   extension = _run_extension(workdir)
   if extension is not None:

@@ -438,7 +438,7 @@ def apply(variables: Mapping, inputs, config: AVNConfig, train: bool):
 
   Returns:
     ``(logits, aux)``: logits float32 ``(B, H/4, W/4, V*A)`` (raw scores; see
-    :func:`graspjax.losses.avh_scores`), aux ``{'batch_stats': ..., 'stages': {stream:
+    :func:`graspjax.avn.losses.avh_scores`), aux ``{'batch_stats': ..., 'stages': {stream:
     {'stem', 'stage1'..'stage4'}, 'decoder': ...}}`` (``batch_stats`` are the updated
     statistics when ``train``, the given ones otherwise).
   """

@@ -2,7 +2,7 @@
 
 For one image (network image: its depth, its K, its AVH ``(G_H, G_W, V*A)``):
 
-1. every cell's contact depth: :func:`graspjax.fas.cell_depths` (a robust statistic over
+1. every cell's contact depth: :func:`graspjax.search.fas.cell_depths` (a robust statistic over
    the cell's valid pixels, ``config.fas.cell_depth``);
 2. per cell the ``top_k`` classes by confidence (``lax.top_k``: the true top-k, not the
    released code's argsort-vs-rank comparison);
@@ -10,8 +10,8 @@ For one image (network image: its depth, its K, its AVH ``(G_H, G_W, V*A)``):
    depth (and confidence ``>= min_score``);
 4. candidate = (cell centre back-projected at the cell depth, the class's anchor
    rotation from :func:`graspjax.geometry.class_rotations`), searched by
-   :func:`graspjax.fas.fas` (``config.search = 'fas'``, the default) or by the authors'
-   released search :func:`graspjax.released.released_search` (``'released'``);
+   :func:`graspjax.search.fas.fas` (``config.search = 'fas'``, the default) or by the authors'
+   released search :func:`graspjax.search.released.released_search` (``'released'``);
 5. grasp NMS (:func:`graspjax.grasps.nms`, the official rule by default) over the
    survivors, sorted by score.
 
@@ -44,9 +44,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspjax import fas as fas_lib
-from graspjax import geometry, grasps as grasps_lib
-from graspjax import released as released_lib
+from graspjax import geometry
+from graspjax import grasps as grasps_lib
+from graspjax.search import fas as fas_lib
+from graspjax.search import released as released_lib
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,8 +63,8 @@ class DetectorConfig:
     tie_break: amplitude of uniform noise added to the AVH to break ties.
     fas: the Fast Analytic Search settings (also the decoding's ``fas.cell_depth``).
     search: how candidates become grasps: 'fas' (default: the paper's Fast Analytic
-      Search, :func:`graspjax.fas.fas`) or 'released' (the authors' released search,
-      :func:`graspjax.released.released_search`: width 0.10 m only, 3 shifts along the
+      Search, :func:`graspjax.search.fas.fas`) or 'released' (the authors' released search,
+      :func:`graspjax.search.released.released_search`: width 0.10 m only, 3 shifts along the
       camera z axis, density-threshold collision / empty tests on a 5 mm voxel cloud of
       ``depth``; no ground truth used). Decoding, NMS and the output format are the same
       either way; with 'released' the output grasps' depth and height are
@@ -73,7 +74,7 @@ class DetectorConfig:
     nms_translation: m; nms_rotation_deg: degrees; nms_symmetric: also suppress a
       gripper turned by pi about its approach axis (not the official rule).
     window_min_depth: when > 0, :func:`prepare_config` sets ``fas.window`` to
-      :func:`graspjax.fas.required_window` for the image's K and this depth (m), so no
+      :func:`graspjax.search.fas.required_window` for the image's K and this depth (m), so no
       candidate beyond it is lost to its window.
     planar_cone_deg: when > 0, only the classes a planar (rectangle) grasp approaching
       within this angle of the camera axis can be
