@@ -15,7 +15,7 @@ dataset.json                      the resolved config, seed and counts
 
 ``depth/`` is the simulated sensor (``data_tools.sensors``); ``depth_clean/`` the
 noise-free render of the same camera (uint16 mm), for ablations. Everything else
-follows GRASPNET.md. Label images hold ``model id + 1`` (0 = table/background).
+follows docs/graspnet.md. Label images hold ``model id + 1`` (0 = table/background).
 
 Resumable steps: objects (model files + grasp labels, one step per object), then per
 scene: ``layout``, ``render_<camera>`` and ``collision``. A step's marker file is

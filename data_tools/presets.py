@@ -12,7 +12,7 @@ the scene layout, renderer, sensors and collision labels. Presets:
   per scene spread towards the frame's edges): 16 train scenes (4,096 training images per
   camera) and 4 scenes per test split, 32 objects (16 train, 8 similar, 8 novel) with 128 grasp points, 320x180 images
   (generation cost in experiments/RESULTS.md).
-* ``small_v1``: ``small`` as it was until session 4 (3-6 objects within 0.14 m of the
+* ``small_v1``: ``small`` as it was first defined (3-6 objects within 0.14 m of the
   table centre, 2 scenes per test split, ~37 min on 2 cores); earlier results name it.
 * ``standard``: accelerator studies: the full 190 scenes and 88 objects, 640x360.
 
@@ -132,7 +132,7 @@ PRESETS: dict[str, DatasetConfig] = {
     grasp_points=32,
     scene=SceneConfig(num_objects=(1, 3)),
   ),
-  "small_v1": DatasetConfig(  # `small` of sessions 1-4: kept so their results can be rerun
+  "small_v1": DatasetConfig(  # the first `small`: kept so its results can be rerun
     name="small_v1",
     num_train_objects=16,
     num_similar_objects=4,

@@ -32,7 +32,7 @@ RealSense (active stereo, :class:`RealSenseConfig`), baseline ``b`` along +x:
    image's left strip that the other imager never sees;
 4. dropouts with probability ``random_prob``; range limits as for the kinect.
 
-Intrinsics: the published 1280x720 matrices (GRASPNET.md), rescaled to the preset's
+Intrinsics: the published 1280x720 matrices (docs/graspnet.md), rescaled to the preset's
 image size with :func:`graspjax.geometry.resize_intrinsics`.
 """
 

@@ -12,12 +12,16 @@ holds the mechanism:
   lossless round trip (tuples stay tuples, nested dataclasses are rebuilt).
 * :func:`load_config`: a Python config file defining ``get_config()`` (optionally
   taking an ``arg`` string, as in ``experiments/configs/NAME.py:arg``).
+* :func:`check_values`: values that parse but make no sense (a learning rate <= 0 or
+  inf, a count < 1, ...; :data:`VALUE_RULES`, by field name) are refused, naming the field:
+  every overridden field as it is set, and the whole config a file resolves to.
 """
 
 from __future__ import annotations
 
 import ast
 import dataclasses
+import importlib
 import importlib.util
 import json
 import math
@@ -106,6 +110,60 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
   return value  # Any, or a type this module does not check
 
 
+def _positive(v) -> bool:
+  return _is_number(v) and math.isfinite(v) and v > 0
+
+
+def _count(v) -> bool:
+  return _is_number(v) and int(v) == v and v >= 1
+
+
+def _non_negative(v) -> bool:
+  return _is_number(v) and math.isfinite(v) and v >= 0
+
+
+VALUE_RULES: dict[str, tuple[str, Any]] = {
+  **{name: ("a finite number > 0", _positive) for name in (
+    "learning_rate", "lr", "decay_factor", "max_width", "voxel_size")},
+  **{name: ("an integer >= 1", _count) for name in (
+    "steps", "batch_size", "log_every", "checkpoint_every", "keep_checkpoints", "decay_every",
+    "top_k", "top_n", "per_object_top", "num_views", "num_angles", "fc_chunk")},
+  **{name: ("a finite number >= 0", _non_negative) for name in (
+    "warmup_steps", "weight_decay", "grad_clip_norm", "eval_every", "eval_batches",
+    "num_workers")},
+}
+"""Field name -> (what is expected, accepts(value)), whatever config class holds the
+field: a learning rate must be finite and > 0 (a negative one trains by gradient ascent),
+counts (steps, batch sizes, top-k, views, ...) >= 1, switches and penalties (warm-up,
+weight decay, clipping, evaluation period, workers; 0 disables) >= 0. Values of other
+types (None, tuples) are left to the config's own checks."""
+
+
+def _check_value(name: str, value: Any, where: str) -> None:
+  rule = VALUE_RULES.get(name)
+  if rule is None or not _is_number(value):
+    return
+  what, accepts = rule
+  if not accepts(value):
+    raise ConfigError(f"{where}: expected {what}, got {value!r}")
+
+
+def check_values(cfg, prefix: str = "") -> None:
+  """Refuse values of ``cfg`` (a nested config dataclass) that :data:`VALUE_RULES` rejects.
+
+  Raises: :class:`ConfigError` naming the dotted field, what was expected and the value.
+  """
+  if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
+    return
+  for f in dataclasses.fields(cfg):
+    value = getattr(cfg, f.name)
+    where = f"{prefix}{f.name}"
+    if dataclasses.is_dataclass(value):
+      check_values(value, where + ".")
+    else:
+      _check_value(f.name, value, where)
+
+
 def _fields(cls) -> dict[str, Any]:
   hints = get_type_hints(cls)
   return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
@@ -188,7 +246,9 @@ def set_field(cfg, dotted: str, value: Any, _prefix: str = ""):
         f"cannot set {_prefix + dotted!r}"
       )
     return dataclasses.replace(cfg, **{head: set_field(child, rest, value, where + ".")})
-  return dataclasses.replace(cfg, **{head: _coerce(value, fields[head], where)})
+  new = dataclasses.replace(cfg, **{head: _coerce(value, fields[head], where)})
+  _check_value(head, getattr(new, head), where)  # after the class's own checks (their words win)
+  return new
 
 
 def apply_overrides(cfg, overrides: typing.Iterable[str]):
@@ -201,6 +261,41 @@ def apply_overrides(cfg, overrides: typing.Iterable[str]):
   return cfg
 
 
+def _package_name(path: Path) -> tuple[Path, str] | None:
+  """``(root, dotted module name)`` of a ``.py`` file inside a package (its folder and the
+  folders above it hold ``__init__.py``, e.g. ``experiments/configs/study_main.py`` ->
+  ``experiments.configs.study_main`` under the repository root); None for a loose file."""
+  path = path.resolve()
+  parts, folder = [path.stem], path.parent
+  while (folder / "__init__.py").is_file():
+    parts.insert(0, folder.name)
+    folder = folder.parent
+  return (folder, ".".join(parts)) if len(parts) > 1 else None
+
+
+def _import_config_file(p: Path) -> types.ModuleType:
+  """The module of config file ``p``: a file in a package (``experiments/configs``) is
+  imported under its package name, so it can import its siblings normally (``from
+  experiments.configs import study_common``); a loose file is executed on its own."""
+  package = _package_name(p)
+  if package is not None:
+    root, name = package
+    if str(root) not in sys.path:
+      sys.path.insert(0, str(root))
+    module = importlib.import_module(name)
+    if Path(module.__file__).resolve() != p.resolve():
+      raise ConfigError(f"config file {p}: the module {name} is already loaded from "
+                        f"{module.__file__} (another checkout on sys.path?)")
+    return module
+  module_spec = importlib.util.spec_from_file_location(f"_graspjax_config_{p.stem}", p)
+  module = importlib.util.module_from_spec(module_spec)
+  # dataclasses (and get_type_hints) look the defining module up in sys.modules; without
+  # this a config file using `from __future__ import annotations` fails to load
+  sys.modules[module_spec.name] = module
+  module_spec.loader.exec_module(module)
+  return module
+
+
 def load_config(spec: str | os.PathLike, overrides: typing.Iterable[str] = ()):
   """Load ``path.py`` or ``path.py:arg`` (calls ``get_config()`` or ``get_config(arg)``)."""
   spec = str(spec)
@@ -209,13 +304,10 @@ def load_config(spec: str | os.PathLike, overrides: typing.Iterable[str] = ()):
   p = Path(path)
   if not p.is_file():
     raise FileNotFoundError(f"config file {p} does not exist")
-  module_spec = importlib.util.spec_from_file_location(f"_graspjax_config_{p.stem}", p)
-  module = importlib.util.module_from_spec(module_spec)
-  # dataclasses (and get_type_hints) look the defining module up in sys.modules; without
-  # this a config file using `from __future__ import annotations` fails to load
-  sys.modules[module_spec.name] = module
-  module_spec.loader.exec_module(module)
+  module = _import_config_file(p)
   if not hasattr(module, "get_config"):
     raise ConfigError(f"config file {p} defines no get_config()")
   cfg = module.get_config(arg) if arg else module.get_config()
-  return apply_overrides(cfg, overrides)
+  cfg = apply_overrides(cfg, overrides)
+  check_values(cfg)
+  return cfg

@@ -66,8 +66,8 @@ class DemoConfig:
   train_set: tuple[str, ...] = ()
   dump_set: tuple[str, ...] = ()
   evaluate_set: tuple[str, ...] = ()
-  max_grasps_drawn: int = 30
-  """Best grasps drawn in the pictures and the 3D scene."""
+  max_grasps_drawn: int = 15
+  """Best grasps (after the detector's NMS) drawn in the pictures and the 3D scene."""
   max_points: int = 15000
   """Points of the depth cloud in the 3D view."""
 
@@ -165,14 +165,13 @@ def build_report(cfg: DemoConfig, sweep: sweep_lib.Sweep, results: list[dict], s
   for name, _ in METHODS:
     plan = plans[name]
     g = _dump_grasps(plan.dump.output(ctx), scene, cfg.camera, frame)
-    g = g[g[:, 1] > 0][: cfg.max_grasps_drawn] if len(g) else g
-    drawn[name] = g
-    if len(g):
-      img = grippers.draw_grasps(rgb, grasps=g, K=K, scores=g[:, 0])
-    else:
-      img = rgb
-    figures.append((f"{name}: the {len(g)} best grasps on scene {scene} ({split}), frame {frame} "
-                    f"({cfg.camera}); colour = score (blue low, red high)", img))
+    g = g[g[:, 1] > 0] if len(g) else g
+    drawn[name] = g[: cfg.max_grasps_drawn]
+    img = grippers.grasp_picture(rgb, g, K, top=cfg.max_grasps_drawn,
+                                 title=f"{name}: scene {scene} ({split}), frame {frame} ({cfg.camera})")
+    figures.append((f"{name}: the {len(drawn[name])} best of {len(g)} grasps on scene {scene} "
+                    f"({split}), frame {frame} ({cfg.camera}); colour = score (colour bar), "
+                    f"number = rank", img))
   checkpoint = avn_plan.train.output(ctx) if avn_plan.train is not None else None
   if checkpoint is not None:
     import cv2  # noqa: PLC0415

@@ -4,7 +4,7 @@ The one definition of the gripper's boxes, used by the metric
 (:mod:`graspjax.evaluation.collision`) and by the Fast Analytic Search
 (:mod:`graspjax.search.fas`, hard and soft), so that what FAS accepts the metric does not call
 a collision. It is graspnetAPI's ``eval_utils.collision_detection`` verbatim
-(GRASPNET.md step 5). Points are in the gripper frame ``p' = R^T (q - t)`` (columns
+(docs/metric.md, step 5). Points are in the gripper frame ``p' = R^T (q - t)`` (columns
 of ``R``: approach ``x``, closing ``y``, height ``z``), all lengths in metres, grasp
 width ``w``, grasp depth ``d`` (fingertips at ``x = d``), jaw ``height``,
 ``finger_width`` ``f`` and ``depth_base`` ``b`` (palm-to-``t`` distance). Bounds are

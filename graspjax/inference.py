@@ -17,12 +17,12 @@ searched by the same FAS (:mod:`graspjax.search.detector`).
 
 How a frame reaches the network and FAS (:class:`FrameConfig`, ``--set frame.KEY=VALUE``):
 the network sees the whole frame resized to its input size (aspect not kept, as the paper
-does; ``frame.mode=crop``: the centred crop of its aspect ratio, as sessions 1-4 did),
+does; ``frame.mode=crop``: the centred crop of its aspect ratio, graspjax's first frame handling),
 :func:`graspjax.data.frames.network_frame`; FAS searches the same region of the frame at
 the frame's own resolution (``frame.fas_stride`` decimates it;
 :func:`graspjax.data.frames.search_frame`), with its window and point buffer scaled to that
 resolution's focal length (:func:`graspjax.search.fas.scale_to_focal`). ``frame.fas_input=network``
-searches the network-resolution depth instead (sessions 1-4). Grasps are in the camera
+searches the network-resolution depth instead (the first handling). Grasps are in the camera
 frame of the original image either way.
 """
 
@@ -41,7 +41,7 @@ from graspjax import grasps as grasps_lib
 from graspjax.avn import labels as labels_lib
 from graspjax.data import frames as frames_lib
 from graspjax.data.frames import InputError
-from graspjax.io import atomic_open
+from graspjax.io import atomic_open, folder_lock
 from graspjax.search import detector
 
 GT_MIN_SCORE = 0.05
@@ -102,7 +102,7 @@ class FrameConfig:
 
 
 LEGACY_FRAME = FrameConfig(mode="crop", fas_input="network", fas_window="fixed")
-"""Sessions 1-4's frame handling (centred crop; FAS on the network-resolution depth with
+"""graspjax's first frame handling (centred crop; FAS on the network-resolution depth with
 the window and buffer as given): ``--set frame.mode=crop --set frame.fas_input=network
 --set frame.fas_window=fixed``."""
 
@@ -328,7 +328,7 @@ def avn_detect(model, rgb_n, depth_n, K_n, depth_s, K_s, keys, det: detector.Det
       optional bool ``(B, G_H, G_W)`` candidate cells (:func:`graspjax.search.detector.detect`).
 
   The AVH of a frame batched with others can differ from its AVH alone by float rounding
-  of the batched convolutions (~2e-7, experiments/avn_batch_agreement.py), which can
+  of the batched convolutions (~2e-7, experiments/checks/avn_batch_agreement.py), which can
   reorder near-tied candidates; everything after the AVN is per image.
   """
   global _AVN_DETECT
@@ -369,9 +369,18 @@ def dump_record(config: DumpConfig, checkpoint: str | Path | None, dataset_root:
   return json.loads(json.dumps(record))
 
 
+RECORD_NOTES = ("selections", "skipped", "dataset_root")
+"""Entries of ``dump_config.json`` that describe what was dumped rather than how (so a
+resume may differ in them): ``selections``, the ``{"frames", "frame_stride"}`` of every
+run into the folder; ``skipped``, frames left out with ``skip_missing`` (``scene_XXXX/NNNN``
+and the missing files); ``dataset_root``, where the dataset was."""
+
+
 def _check_resume(record_path: Path, record: dict) -> None:
   """Refuse to add frames to a dump made with other settings or inputs (naming them)."""
   old = json.loads(record_path.read_text())
+  old = {k: v for k, v in old.items() if k not in RECORD_NOTES}
+  record = {k: v for k, v in record.items() if k not in RECORD_NOTES}
   if old == record:
     return
   changed = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
@@ -448,26 +457,61 @@ def _load_views(ds, scene: int, frame: int, config: DumpConfig, search_ds=None):
   return rgb_n, depth_n, K_n, depth_s, K_s, cells
 
 
-def dump_todo(ds, scenes: Sequence[int], out: Path, config: DumpConfig,
-              overwrite: bool = False) -> tuple[list[tuple[int, int, Path]], int]:
-  """``([(scene, frame, path) still to write], total frames selected)``."""
-  from graspjax.data.graspnet import frame_subset  # noqa: PLC0415
+def requested_frames(ds, scene: int, config: DumpConfig) -> list[int]:
+  """The frames a dump asks of ``scene``: ``0, S, ..., (frames - 1) * S`` (``frames > 0``),
+  else every frame the scene claims, ``0 .. ds.num_frames(scene) - 1`` (whether or not its
+  files are all there: see :func:`missing_frame_files`)."""
+  if config.frames:
+    return list(range(0, config.frames * config.frame_stride, config.frame_stride))
+  return list(range(ds.num_frames(scene)))
 
-  todo, total = [], 0
+
+def missing_frame_files(ds, scene: int, frame: int) -> list[Path]:
+  """The files of a requested frame a dump cannot do without (RGB and depth) that are not
+  on disk."""
+  return [p for p in (ds.frame_path(scene, "rgb", frame), ds.frame_path(scene, "depth", frame))
+          if not p.is_file()]
+
+
+def dump_todo(ds, scenes: Sequence[int], out: Path, config: DumpConfig, overwrite: bool = False,
+              skip_missing: bool = False) -> tuple[list[tuple[int, int, Path]], int, dict]:
+  """``([(scene, frame, path) still to write], total frames requested, skipped)``.
+
+  A requested frame (:func:`requested_frames`) whose RGB or depth file is missing is
+  refused (:class:`graspjax.data.graspnet.DatasetError` naming the files, the first few of
+  them, and how many), or with ``skip_missing`` left out and listed in ``skipped``:
+  ``{"scene_XXXX/NNNN": [missing file, ...]}``. Frames whose dump file exists already
+  are not redone (unless ``overwrite``).
+  """
+  from graspjax.data.graspnet import DatasetError  # noqa: PLC0415
+
+  todo, total, skipped = [], 0, {}
   for scene in scenes:
-    frames = frame_subset(ds.frame_ids(scene), config.frames, config.frame_stride)
+    frames = requested_frames(ds, scene, config)
     total += len(frames)
     for frame in frames:
       path = grasps_lib.dump_path(out, scene, config.camera, frame)
-      if overwrite or not path.is_file():
-        todo.append((scene, frame, path))
-  return todo, total
+      if not overwrite and path.is_file():
+        continue
+      lost = missing_frame_files(ds, scene, frame)
+      if lost:
+        skipped[f"scene_{scene:04d}/{frame:04d}"] = [str(p) for p in lost]
+        continue
+      todo.append((scene, frame, path))
+  if skipped and not skip_missing:
+    files = [f for lost in skipped.values() for f in lost]
+    shown = ", ".join(files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
+    raise DatasetError(f"{len(skipped)} requested frame(s) cannot be read: {shown} do(es) not "
+                       "exist; restore them, choose --frames/--frame-stride that leave them out, "
+                       "or pass --skip-missing to dump the others and list these in dump_config.json")
+  return todo, total, skipped
 
 
 def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
          checkpoint: str | Path | None = None, model=None, tables: str | Path | None = None,
          overwrite: bool = False, progress: bool = True,
-         log: Callable[[str], None] | None = print, search_dataset: str | Path | None = None) -> dict:
+         log: Callable[[str], None] | None = print, search_dataset: str | Path | None = None,
+         skip_missing: bool = False) -> dict:
   """Write the official dump of every selected frame: ``OUT/scene_XXXX/<camera>/NNNN.npy``.
 
   GraspNet ``(N, 17)`` float32 files, written atomically; an image without grasps gets
@@ -487,17 +531,18 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
       FAS and the cell depths read, while the network sees ``dataset``'s frames (the noise
       decomposition: noise on the network input only, or on the search only). Its
       ``dataset.json`` digest is recorded in ``dump_config.json``. Detector sources only.
+    skip_missing: leave out requested frames whose RGB or depth file is missing (listed in
+      ``dump_config.json``'s ``skipped`` and the log) instead of refusing them.
 
-  Returns: ``{"dump": out, "frames": written, "total": selected}``.
+  ``OUT`` is locked while the dump runs (:func:`graspjax.io.folder_lock`): a second dump
+  into it is refused, naming the first one's pid.
+
+  Returns: ``{"dump": out, "frames": written, "total": selected, "skipped": {...}}``.
 
   Raises: :class:`graspjax.data.frames.InputError` for a bad frame,
   :class:`graspjax.data.graspnet.DatasetError` for missing files, FileNotFoundError for a
   missing grasp table, :class:`graspjax.config.ConfigError` for a refused resume.
   """
-  import jax  # noqa: PLC0415
-  import jax.numpy as jnp  # noqa: PLC0415
-  from tqdm import tqdm  # noqa: PLC0415
-
   from graspjax.data.graspnet import GraspNetDataset  # noqa: PLC0415
 
   ds = dataset if isinstance(dataset, GraspNetDataset) else GraspNetDataset(dataset, config.camera)
@@ -514,10 +559,26 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
   if config.source == "avn" and model is None:
     model = load_model(checkpoint)
   from graspjax import outputs  # noqa: PLC0415
-  from graspjax.data import tables as tables_lib  # noqa: PLC0415
 
   out = Path(out)
-  outputs.check_writable(out, "--out")
+  outputs.check_output_folder(out, "--out", {
+    "--dataset": ds.root, "--checkpoint": checkpoint, "--tables": tables,
+    "search dataset": search_ds.root if search_ds is not None else None})
+  with folder_lock(out, "--out"):
+    return _dump_locked(ds, scenes, out, config, checkpoint, model, tables, overwrite, progress,
+                        log, search_ds, skip_missing)
+
+
+def _dump_locked(ds, scenes, out: Path, config: DumpConfig, checkpoint, model, tables, overwrite,
+                 progress, log, search_ds, skip_missing) -> dict:
+  """:func:`dump` once ``out`` is locked and the model loaded."""
+  import jax  # noqa: PLC0415
+  import jax.numpy as jnp  # noqa: PLC0415
+  from tqdm import tqdm  # noqa: PLC0415
+
+  from graspjax import outputs  # noqa: PLC0415
+  from graspjax.data import tables as tables_lib  # noqa: PLC0415
+
   tables_root = Path(tables or Path(ds.root) / "grasp_tables")
   table_files = ([tables_lib.table_path(tables_root, s, config.camera) for s in scenes]
                  if config.source == "gt" else [])
@@ -530,17 +591,32 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
   if search_ds is not None:
     record["inputs"]["search_dataset"] = outputs.dataset_digest(search_ds.root)
   record_path = out / "dump_config.json"
+  selection = {"frames": config.frames, "frame_stride": config.frame_stride}
+  old_record = {}
   if record_path.is_file() and not overwrite:
     _check_resume(record_path, record)
+    old_record = json.loads(record_path.read_text())
+  record["dataset_root"] = str(Path(ds.root).resolve())
+  earlier = [x for x in old_record.get("selections", []) if x != selection]
+  record["selections"] = earlier + [selection]
+  todo, total, skipped = dump_todo(ds, scenes, out, config, overwrite, skip_missing)
+  record["skipped"] = {**{k: v for k, v in old_record.get("skipped", {}).items()
+                          if not (out / k.partition("/")[0] / config.camera
+                                  / f"{k.partition('/')[2]}.npy").is_file()}, **skipped}
 
   def write_record():  # with the first frame: a dump that fails early leaves nothing behind
     with atomic_open(record_path, "w") as f:
       json.dump(record, f, indent=2)
 
-  todo, total = dump_todo(ds, scenes, out, config, overwrite)
-  log(f"{len(todo)} of {total} frames to dump ({total - len(todo)} already written) -> {out}")
+  if skipped:
+    log(f"skipping {len(skipped)} requested frame(s) whose RGB or depth file is missing (listed "
+        f"under 'skipped' in {record_path}): {', '.join(list(skipped)[:5])}"
+        f"{' ...' if len(skipped) > 5 else ''}")
+  log(f"{len(todo)} of {total} frames to dump ({total - len(todo) - len(skipped)} already written) "
+      f"-> {out}")
   if config.source not in DETECTOR_SOURCES:
-    return _dump_comparator(ds, todo, total, out, config, checkpoint, write_record, progress, log)
+    done = _dump_comparator(ds, todo, total, out, config, checkpoint, write_record, progress, log)
+    return {**done, "skipped": skipped}
   gt = _GroundTruth(ds, tables_root, config) if config.source == "gt" else None
   base_key = jax.random.key(config.seed)
   prepared: dict[tuple, detector.DetectorConfig] = {}
@@ -590,7 +666,7 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
   if not chunks:
     write_record()
   log(f"wrote {len(todo)} frames under {out}")
-  return {"dump": str(out), "frames": len(todo), "total": total}
+  return {"dump": str(out), "frames": len(todo), "total": total, "skipped": skipped}
 
 
 def _load_frame(ds, scene: int, frame: int):

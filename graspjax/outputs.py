@@ -3,6 +3,8 @@
 * :func:`check_writable`: the folder a path would land in can be created and written;
 * :func:`check_output_file`: an output file is not one of the command's inputs (never,
   even with ``overwrite``), and an existing one is replaced only with ``overwrite``;
+* :func:`check_distinct_outputs`: two outputs of one command never name the same file;
+  :func:`check_output_folder`: an output folder is none of the command's inputs;
 * digests of a command's inputs (:func:`dataset_digest`, :func:`checkpoint_digest`,
   :func:`tree_digest`), recorded beside outputs so a resumed run can tell whether what it
   reads has changed;
@@ -111,13 +113,62 @@ def check_output_file(path: str | os.PathLike | None, what: str = "--out", overw
     return None
   path = Path(path)
   for i in inputs:
-    if i and Path(i).exists() and path.exists() and path.resolve() == Path(i).resolve():
+    if i and Path(i).exists() and same_path(path, i):
       raise OutputError(f"{what} {path} is also an input of this command; it is never overwritten: "
                         f"choose another output path")
   if path.is_dir():
     raise OutputError(f"{what} {path} is a folder; expected a file path")
   if path.exists() and not overwrite:
     raise OutputError(f"{what} {path} exists; pass --overwrite to replace it, or choose another path")
+  return check_writable(path, what)
+
+
+def same_path(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+  """Whether ``a`` and ``b`` name one file or folder: equal once resolved (symbolic links,
+  ``..``), or, when both exist, the same inode (a hard link)."""
+  a, b = Path(a), Path(b)
+  if a.resolve() == b.resolve():
+    return True
+  try:
+    return os.path.samefile(a, b)
+  except OSError:
+    return False
+
+
+def check_distinct_outputs(named: dict[str, str | os.PathLike | None]) -> None:
+  """Refuse two outputs of one command that name the same file.
+
+  Args:
+    named: ``{"--out": path, "--viz": path, ...}``; empty or None entries are ignored.
+
+  Raises: :class:`OutputError` naming both flags and the path.
+  """
+  items = [(k, Path(v)) for k, v in named.items() if v]
+  for i, (flag_a, a) in enumerate(items):
+    for flag_b, b in items[i + 1:]:
+      if same_path(a, b):
+        raise OutputError(f"{flag_a} and {flag_b} both name {a}: the second would overwrite the "
+                          "first; give each output its own path")
+
+
+def check_output_folder(path: str | os.PathLike, what: str = "--out",
+                        inputs: dict[str, str | os.PathLike | None] | None = None) -> Path:
+  """Refuse an output folder that is one of the command's input files or folders.
+
+  Args:
+    path: the output folder (need not exist).
+    what: its flag, for the message.
+    inputs: ``{"--dataset": path, ...}``; empty or None entries are ignored.
+
+  Returns: ``path`` once :func:`check_writable` accepts it.
+
+  Raises: :class:`OutputError` naming both flags and the path.
+  """
+  path = Path(path)
+  for flag, i in (inputs or {}).items():
+    if i and same_path(path, i):
+      raise OutputError(f"{what} {path} is also the {flag} of this command: outputs never go into "
+                        "an input's place; choose another folder")
   return check_writable(path, what)
 
 

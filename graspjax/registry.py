@@ -15,7 +15,11 @@ comparators' code loads only for their runs.
 from __future__ import annotations
 
 import importlib
+import json
+from pathlib import Path
 from typing import Any, Callable
+
+from graspjax import config as config_lib
 
 TRAINERS: dict[str, str] = {
   "graspjax.avn.trainer.TrainConfig": "graspjax.avn.trainer:train",
@@ -52,8 +56,8 @@ def trainer(config: Any) -> Callable:
 
 RUN_FILES = ("config.json", "metrics.jsonl", "checkpoints", "environment.jsonl")
 """What a training run writes into its workdir (``environment.jsonl``: one
-:func:`graspjax.outputs.environment` line per start or resume, so a run continued on another
-machine says so)."""
+:func:`graspjax.outputs.environment` line per start or resume, with the mesh, so a run
+continued on another machine says so; :mod:`graspjax.training.loop` writes them all)."""
 
 PRESENTATION_FIELDS = frozenset({"progress"})
 """Config fields that change what a run shows, not what it computes: a run continued with
@@ -79,11 +83,6 @@ def check_workdir(config: Any, workdir, allow_changed: bool = False) -> bool:
   ``PRESENTATION_FIELDS`` (unless ``allow_changed``: the run then continues with the new
   config).
   """
-  import json  # noqa: PLC0415
-  from pathlib import Path  # noqa: PLC0415
-
-  from graspjax import config as config_lib  # noqa: PLC0415
-
   workdir = Path(workdir)
   if workdir.exists() and not workdir.is_dir():
     raise ValueError(f"--workdir {workdir} is a file; expected a run folder")
@@ -116,34 +115,14 @@ def check_workdir(config: Any, workdir, allow_changed: bool = False) -> bool:
 def train(config: Any, workdir, allow_changed: bool = False) -> dict:
   """Train (or resume) ``config`` in ``workdir``; returns the trainer's final metrics.
 
-  The workdir is checked first (:func:`check_workdir`); a new run that fails before its
-  first checkpoint leaves none of :data:`RUN_FILES` (an empty ``checkpoints/`` included).
+  The workdir is checked first (:func:`check_workdir`); the trainer then runs through
+  :func:`graspjax.training.loop.run`, which writes the run's files (process 0) once its
+  restore has succeeded, and removes them again when a new run fails before its first
+  checkpoint.
   """
-  import json  # noqa: PLC0415
-  import shutil  # noqa: PLC0415
-  import time  # noqa: PLC0415
-  from pathlib import Path  # noqa: PLC0415
-
-  from graspjax import outputs  # noqa: PLC0415
-
   fn = trainer(config)
-  existed = check_workdir(config, workdir, allow_changed)
-  try:
-    Path(workdir).mkdir(parents=True, exist_ok=True)
-    with open(Path(workdir) / "environment.jsonl", "a") as f:
-      f.write(json.dumps({"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **outputs.environment()},
-                         sort_keys=True) + "\n")
-    return fn(config, workdir)
-  except BaseException:
-    ckpt = Path(workdir) / "checkpoints"
-    if not existed and not (ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir())):
-      for name in RUN_FILES:
-        p = Path(workdir) / name
-        if p.is_dir():
-          shutil.rmtree(p, ignore_errors=True)
-        elif p.exists():
-          p.unlink()
-    raise
+  check_workdir(config, workdir, allow_changed)
+  return fn(config, workdir)
 
 
 def predictor(source: str, workdir, overrides=()) -> Callable:

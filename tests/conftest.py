@@ -4,7 +4,7 @@
   JAX starts, so sharding tests see 8 devices.
 * ``oracle``: runs code in the separate graspnetAPI environment (it needs numpy < 1.24
   and can never share ours). Found via ``$GRASPNETAPI_PYTHON`` or
-  ``~/.cache/graspnetapi-venv/bin/python`` (what ``../shared/tools/graspnetapi-venv.sh``
+  ``~/.cache/graspnetapi-venv/bin/python`` (what ``tools/graspnetapi-venv.sh``
   builds); tests marked ``oracle`` skip with a reason when it is absent, unless
   ``GRASPJAX_REQUIRE_ORACLE=1`` (CI) makes that a failure.
 """
@@ -95,7 +95,7 @@ def oracle(tmp_path_factory) -> Oracle:
   python = find_oracle_python()
   if python is None:
     msg = (
-      "graspnetAPI environment not found: build it with ../shared/tools/graspnetapi-venv.sh "
+      "graspnetAPI environment not found: build it with tools/graspnetapi-venv.sh "
       "or set GRASPNETAPI_PYTHON"
     )
     if os.environ.get("GRASPJAX_REQUIRE_ORACLE") == "1":

@@ -111,3 +111,66 @@ def test_scene_glb_round_trip(tmp_path):
   geoms = list(scene.geometry.values())
   assert any(isinstance(g, trimesh.PointCloud) and len(g.vertices) == 500 for g in geoms)
   assert any(isinstance(g, trimesh.Trimesh) and len(g.faces) == 4 * 36 for g in geoms)
+
+
+def _row(score, t, width=0.04):
+  row = np.zeros(17)
+  row[0], row[1], row[2], row[3] = score, width, 0.02, 0.02
+  row[4:13] = np.eye(3).reshape(9)
+  row[13:16] = t
+  return row
+
+
+def test_upscale_frame_keeps_projections_on_the_same_pixel_centres():
+  K = intrinsics_matrix(200.0, 210.0, 159.5, 89.5)
+  img = np.zeros((180, 320, 3), np.uint8)
+  big, K_big, factor = grippers.upscale_frame(img, K, 960)
+  assert factor == 3 and big.shape == (540, 960, 3)
+  p = np.array([0.03, -0.02, 0.6])
+  u, v = (K @ p)[:2] / p[2]
+  ub, vb = (K_big @ p)[:2] / p[2]
+  np.testing.assert_allclose([ub, vb], [3 * (u + 0.5) - 0.5, 3 * (v + 0.5) - 0.5], atol=1e-9)
+  same, K_same, one = grippers.upscale_frame(np.zeros((90, 1000, 3), np.uint8), K, 960)
+  assert one == 1 and same.shape == (90, 1000, 3)
+  np.testing.assert_array_equal(K_same, K)
+
+
+def test_picture_score_range_spans_the_drawn_scores():
+  assert grippers.picture_score_range([0.2, 0.5, 0.3]) == (0.2, 0.5)
+  assert grippers.picture_score_range([0.7, 0.7]) == (0.0, 1.0)
+  assert grippers.picture_score_range([3.0, 3.0]) == (2.0, 3.0)
+  assert grippers.picture_score_range([-1.0, 4.0]) == (-1.0, 4.0)
+
+
+def test_grasp_picture_draws_the_top_grasps_a_colour_bar_and_a_legend():
+  K = intrinsics_matrix(200.0, 200.0, 159.5, 89.5)
+  img = np.full((180, 320, 3), 128, np.uint8)
+  # three grippers left, middle and right of the frame; scores 0.2 < 0.6 < 0.9
+  g = np.stack([_row(0.2, [-0.25, 0.0, 0.6]), _row(0.9, [0.0, 0.0, 0.6]), _row(0.6, [0.25, 0.0, 0.6])])
+  pic = grippers.grasp_picture(img, g, K, top=2)
+  assert pic.dtype == np.uint8 and pic.shape[1] >= 960 + 100 and pic.shape[0] > 540
+  frame = pic[:540, :960].astype(int)
+  changed = np.abs(frame - 128).sum(-1) > 0
+  cols = np.flatnonzero(changed.any(0))
+  # the two best grippers are drawn (middle and right), the worst (left, u ~ 1/4 * 960 - 250) is not
+  u_left = 3 * (K[0, 0] * -0.25 / 0.6 + 159.5 + 0.5) - 0.5
+  assert not changed[:, : int(u_left) + 40].any()
+  assert cols.min() > u_left + 40 and cols.max() > 600
+  # the best (0.9, middle) is red, the second (0.6, the bar's low end) blue
+  mid = frame[:, 420:540][changed[:, 420:540]]
+  right = frame[:, 660:][changed[:, 660:]]
+  assert (mid[:, 0] > mid[:, 2] + 80).sum() > 20 and (right[:, 2] > right[:, 0] + 80).sum() > 20
+  # a colour bar to the right of the frame: red at its top, blue at its bottom
+  bar = pic[:540, 960:]
+  reddish = (bar[..., 0].astype(int) - bar[..., 2] > 100).any(1)
+  bluish = (bar[..., 2].astype(int) - bar[..., 0] > 100).any(1)
+  assert np.flatnonzero(reddish).min() < np.flatnonzero(bluish).min()
+  # the legend strip under the frame holds text
+  assert (pic[545:].min(-1) < 128).sum() > 200
+  # drawing none leaves the frame as the upscaled image
+  none = grippers.grasp_picture(img, g, K, top=0)
+  assert np.all(none[:540, :960] == 128)
+  empty = grippers.grasp_picture(img, np.zeros((0, 17)), K)
+  assert empty.shape == none.shape
+  with pytest.raises(ValueError, match="top"):
+    grippers.grasp_picture(img, g, K, top=-1)

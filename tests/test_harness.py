@@ -195,15 +195,8 @@ def test_a_quiet_sweep_trains_without_bars_and_resumes_either_way(monkeypatch, t
     models.train(BarConfig(offset=0.1), run)
 
 
-def test_each_training_start_records_its_environment_and_a_killed_start_is_a_new_run(registered, tmp_path):
-  import importlib.metadata
-
-  run = tmp_path / "run"
-  models.train(FakeConfig(), run)
-  models.train(FakeConfig(), run)  # resumed: a second line
-  lines = [json.loads(x) for x in (run / "environment.jsonl").read_text().splitlines()]
-  assert len(lines) == 2 and lines[0]["packages"]["jax"] == importlib.metadata.version("jax")
-  assert lines[0]["cpu_count"] >= 1 and "started" in lines[0]
+def test_a_killed_start_is_a_new_run(registered, tmp_path):
+  # (each start's environment line is the training loop's: tests/test_training_loop.py)
   # a start killed before its config.json leaves only the environment line: still a new run
   fresh = tmp_path / "fresh"
   fresh.mkdir()
@@ -217,7 +210,7 @@ def test_each_training_start_records_its_environment_and_a_killed_start_is_a_new
       models.train(FakeConfig(), tmp_path / "failed")
   finally:
     monkeypatch.undo()
-  assert not any((tmp_path / "failed").iterdir())
+  assert not (tmp_path / "failed").exists() or not any((tmp_path / "failed").iterdir())
 
 
 def failing_train(config, workdir):

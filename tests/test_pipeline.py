@@ -51,7 +51,7 @@ def mini_dataset(tmp_path_factory):
 def config_for(root, **kw):
   base = P.PipelineConfig(dataset=str(root), camera="kinect", split="train", batch_size=4,
                           image_wh=NET_WH, crop_scale=(0.6, 1.0), colour_jitter=0.2, seed=3,
-                          read_threads=1)
+                          read_threads=1, num_workers=0)
   return dataclasses.replace(base, **kw)
 
 

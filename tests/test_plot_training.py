@@ -1,4 +1,4 @@
-"""experiments/plot_training.py: reads train workdirs' metrics.jsonl, plots, tabulates."""
+"""experiments/analysis/plot_training.py: reads train workdirs' metrics.jsonl, plots, tabulates."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("plot_training", ROOT / "experiments" / "plot_training.py")
+_spec = importlib.util.spec_from_file_location("plot_training", ROOT / "experiments" / "analysis" / "plot_training.py")
 plot_training = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(plot_training)
 

@@ -30,7 +30,7 @@ def setup(tiny_dataset):
     data=T.DataConfig(dataset=str(tiny_dataset), camera="kinect", split="train", frames=4,
                       frame_stride=64, batch_size=2, workers=1),
     optim=OptimConfig(learning_rate=3e-3, schedule="constant"),
-    steps=6, log_every=1, checkpoint_every=2, progress=False,
+    steps=6, log_every=1, checkpoint_every=2, mesh_shape=(1,), progress=False,
   )
   stream = T.RecordStream(cfg)
   batch = stream.batch(0)

@@ -110,7 +110,7 @@ def test_count_thresholds_are_the_released_ratios():
       for n in range(200):
         assert (n >= ca) == (n / (volume + 1e-6) > cfg.collision_thresh)
         assert (n < ia) == (n / (h * L * w / v3) < cfg.empty_thresh)
-  assert tuple(released.count_thresholds(SHIPPED)[0]) == (2, 2, 2)  # DESIGN.md: >= 2 points
+  assert tuple(released.count_thresholds(SHIPPED)[0]) == (2, 2, 2)  # docs/method.md: >= 2 points
   assert tuple(released.count_thresholds(SHIPPED)[1]) == (10, 10, 10)  # < 10 points is empty
 
 

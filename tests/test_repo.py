@@ -135,3 +135,69 @@ def test_commands_are_thin():
   long = {p.name: n for p in (ROOT / "graspjax" / "commands").glob("*.py")
           if not p.name.startswith("_") and (n := len(p.read_text().splitlines())) > 90}
   assert not long, f"command modules over 90 lines (move the work into the library): {long}"
+
+
+# ------------------------------------------------------------------------ one training loop
+
+
+def _trainer_functions() -> dict[Path, list]:
+  """Each registered trainer's module -> the AST of its registered train function(s)."""
+  import ast
+
+  from graspjax import registry
+
+  out: dict[Path, list] = {}
+  for target in registry.TRAINERS.values():
+    module, _, name = target.partition(":")
+    path = ROOT / (module.replace(".", "/") + ".py")
+    tree = ast.parse(path.read_text())
+    found = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == name]
+    assert found, f"{target}: no function {name} in {path.relative_to(ROOT)}"
+    out.setdefault(path, []).extend(found)
+  return out
+
+
+def test_every_trainer_runs_through_the_one_loop():
+  """Every train function of registry.TRAINERS calls graspjax.training.loop.run, and no
+  trainer module steps through ``config.steps`` itself (only the loop does)."""
+  import ast
+
+  functions = _trainer_functions()
+  assert len(functions) == 4  # the AVN, soft-FAS, point-cloud and planar trainer modules
+  for path, defs in functions.items():
+    text = path.read_text()
+    assert "from graspjax.training import loop" in text, path
+    for fn in defs:
+      calls = {ast.unparse(c.func) for c in ast.walk(fn) if isinstance(c, ast.Call)}
+      assert "loop.run" in calls, f"{path.relative_to(ROOT)}:{fn.name} does not call loop.run"
+    loops = [n.lineno for n in ast.walk(ast.parse(text)) if isinstance(n, ast.For)
+             and "steps" in ast.unparse(n.iter)]
+    assert not loops, f"{path.relative_to(ROOT)} lines {loops}: a training loop of its own"
+
+
+def test_duplicates_finds_no_pair_between_the_trainers_loops():
+  """``duplicates`` (where installed) pairs no lines of two trainers' loop parts (their
+  train / make_trainer functions and graspjax/training/loop.py)."""
+  import ast
+  import shutil
+
+  import pytest
+
+  if shutil.which("duplicates") is None:
+    pytest.skip("the duplicates tool is not installed")
+  regions = {"graspjax/training/loop.py": [(1, 10**6)]}
+  for path in _trainer_functions():
+    tree = ast.parse(path.read_text())
+    regions[str(path.relative_to(ROOT))] = [(n.lineno, n.end_lineno) for n in tree.body
+                                            if isinstance(n, ast.FunctionDef)
+                                            and n.name in ("train", "make_trainer")]
+  proc = subprocess.run(["duplicates", "--repo", str(ROOT), "--most", "200", "--seconds", "120"],
+                        capture_output=True, text=True, timeout=300, cwd=ROOT)
+  rows = re.findall(r"^D\d+ (\S+):(\d+)-(\d+) ~ (\S+):(\d+)-(\d+)", proc.stdout, flags=re.M)
+  assert proc.stdout.strip(), proc.stderr
+
+  def in_loop(path, a, b):
+    return any(int(a) <= hi and int(b) >= lo for lo, hi in regions.get(path, []))
+
+  pairs = [r for r in rows if in_loop(*r[:3]) and in_loop(*r[3:])]
+  assert not pairs, f"the trainers' loops repeat each other: {pairs}"

@@ -67,10 +67,43 @@ def test_grasp_in_mid_air_fails_empty(scene):
   assert not out.success and out.reason == "empty" and out.object == -1
 
 
-def test_grasp_through_the_object_fails_as_a_collision(scene):
+GRASP_WIDTH = scene_lib.SimConfig(approach="grasp_width")
+
+
+def test_grasp_through_the_object_fails_as_a_collision_at_the_grasp_width():
   # the fingers 3 cm apart would stand inside the 4 cm box
-  out = attempt_lib.execute(scene, TOP_NARROW, TOP, width=0.03, depth=0.03)
+  out = attempt_lib.execute(box_scene(GRASP_WIDTH), TOP_NARROW, TOP, width=0.03, depth=0.03)
   assert not out.success and out.reason == "collision"
+  assert np.isnan(out.width)  # it never closed
+
+
+def test_open_hand_grasps_what_the_grasp_width_would_collide_with(scene):
+  """The same too-narrow grasp with the hand coming in open (the default): the fingers
+  pass outside the box, close on it and stop at its width (4 cm), whatever the grasp's."""
+  assert scene.cfg.approach == "open"
+  for width in (0.03, 0.06):
+    out = attempt_lib.execute(scene, TOP_NARROW, TOP, width=width, depth=0.03)
+    assert out.success and out.reason == "ok", (width, out)
+    assert out.width == pytest.approx(BOX[0], abs=3e-3), (width, out)
+
+
+def test_open_hand_collides_with_a_neighbour_the_grasp_width_clears():
+  """A second box 2.5 cm beside the first along the closing axis: the fingers at the grasp
+  width (6 cm, reaching 4 cm from the centre) clear it and lift the first box, ending at
+  its width; the open hand (fingers 5-6 cm from the centre) stands inside the neighbour."""
+  neighbour = ((0.04, 0.08, 0.10), (BOX[0] / 2 + 0.025 + 0.02, 0.0, 0.05))
+  outcomes = {}
+  for mode in ("grasp_width", "open"):
+    sc = box_scene(scene_lib.SimConfig(approach=mode), extra=[neighbour])
+    outcomes[mode] = attempt_lib.execute(sc, TOP_NARROW, TOP, width=0.06, depth=0.03)
+  assert outcomes["grasp_width"].success and outcomes["grasp_width"].object == 0, outcomes
+  assert outcomes["grasp_width"].width == pytest.approx(BOX[0], abs=3e-3)
+  assert outcomes["open"].reason == "collision", outcomes
+
+
+def test_unknown_approach_mode_is_refused():
+  with pytest.raises(ValueError, match="SimConfig.approach: expected open | grasp_width"):
+    scene_lib.SimConfig(approach="closed")
 
 
 def test_grasp_wider_than_the_gripper_fails():
@@ -101,7 +134,12 @@ def test_grasp_into_the_table_fails_as_a_collision(scene):
   assert out.reason == "collision"
 
 
-def test_same_inputs_same_outcomes(scene):
+@pytest.mark.parametrize("mode, expected", [
+  ("grasp_width", ["ok", "empty", "collision", "ok"]),
+  ("open", ["ok", "empty", "ok", "ok"]),  # the open hand passes outside the box
+])
+def test_same_inputs_same_outcomes(mode, expected):
+  scene = box_scene(scene_lib.SimConfig(approach=mode))
   rows = []
   for t, w in ((TOP, 0.06), (TOP + [0.3, 0, 0], 0.06), (TOP, 0.03), (TOP + [0.004, 0.01, 0], 0.07)):
     r = np.zeros(17)
@@ -112,13 +150,13 @@ def test_same_inputs_same_outcomes(scene):
   rows = np.stack(rows)
   a = run_lib.simulate_rows(scene, np.eye(4), rows)
   b = run_lib.simulate_rows(scene, np.eye(4), rows[::-1])  # other order, same outcomes
-  c = run_lib.simulate_rows(box_scene(), np.eye(4), rows)  # a freshly compiled scene
+  c = run_lib.simulate_rows(box_scene(scene.cfg), np.eye(4), rows)  # a freshly compiled scene
   for x in (b, c):
     y = x if x is c else run_lib.FrameResult(*(f[::-1] for f in dataclasses.astuple(x)))
     np.testing.assert_array_equal(a.success, y.success)
     np.testing.assert_array_equal(a.reason, y.reason)
     np.testing.assert_array_equal(a.rise, y.rise)  # bitwise: deterministic
-  assert a.reason.tolist() == ["ok", "empty", "collision", "ok"]
+  assert a.reason.tolist() == expected
 
 
 def test_friction_and_grip_force_decide_whether_a_heavy_box_is_held():

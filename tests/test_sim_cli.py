@@ -97,7 +97,11 @@ def to_camera(rows, T):
 
 
 TOP = [0.0, 0.0, BOX[2] - 0.01]
-GRASPS = [(TOP_NARROW, TOP, 0.06), (TOP_NARROW, [0.3, 0.0, TOP[2]], 0.06), (TOP_NARROW, TOP, 0.03)]
+# a good grasp, one in mid-air, and one 2 cm deeper whose palm stands inside the box (a
+# collision whether the hand comes in open or at the grasp width; within NMS's 3 cm of
+# the first)
+GRASPS = [(TOP_NARROW, TOP, 0.06), (TOP_NARROW, [0.3, 0.0, TOP[2]], 0.06),
+          (TOP_NARROW, [0.0, 0.0, TOP[2] - 0.02], 0.03)]
 EXPECTED = ["ok", "empty", "collision"]
 
 
@@ -192,8 +196,9 @@ def test_cli_unknown_camera_is_refused(box_setup, capsys):
 
 
 def test_top_k_attempts_the_best_nms_survivors(box_setup):
-  """Rows 0 and 2 are the same pose: the metric's NMS keeps the better scored (row 2),
-  so ``--top-k 1`` attempts the best (row 1) and ``--top-k 5`` rows 1 and 2 only."""
+  """Rows 0 and 2 are within NMS distance (2 cm apart, same rotation): the metric's NMS
+  keeps the better scored (row 2), so ``--top-k 1`` attempts the best (row 1) and
+  ``--top-k 5`` rows 1 and 2 only."""
   root, dump, tmp, to_world = box_setup
   rows = world_rows(GRASPS)
   rows[:, 0] = [0.5, 0.9, 0.7]
@@ -304,7 +309,7 @@ def test_top_k_ranks_and_sim_success_at_k(box_setup):
 
 
 def test_sim_rank_script_reports_sim_success_beside_ap_and_the_rank_correlation(box_setup):
-  """experiments/sim_rank.py on three dumps of the box scene: the good grasp ranked first
+  """experiments/analysis/sim_rank.py on three dumps of the box scene: the good grasp ranked first
   (A), ranked second (B), absent (C). sim@1 is 100 / 0 / 0 and sim@2 50 / 50 / 0; with
   AP given as 3 / 2 / 1 the correlations are those of scipy on those numbers."""
   import importlib.util
@@ -313,7 +318,7 @@ def test_sim_rank_script_reports_sim_success_beside_ap_and_the_rank_correlation(
 
   root, dump, tmp, to_world = box_setup
   spec = importlib.util.spec_from_file_location(
-    "sim_rank", Path(__file__).resolve().parents[1] / "experiments" / "sim_rank.py")
+    "sim_rank", Path(__file__).resolve().parents[1] / "experiments" / "analysis" / "sim_rank.py")
   sim_rank = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(sim_rank)
   good, air = GRASPS[0], GRASPS[1]
@@ -353,9 +358,9 @@ def test_sim_rank_script_reports_sim_success_beside_ap_and_the_rank_correlation(
   assert [m["label"] for m in report["methods"]] == ["C", "B", "A"]
   assert {m["label"]: m["sim"]["0.4"]["1"]["success_at_k"] for m in report["methods"]} == {
     "A": 100.0, "B": 0.0, "C": 0.0}
-  # experiments/sim_agreement.py crosses every attempted grasp with the metric's verdict
+  # experiments/analysis/sim_agreement.py crosses every attempted grasp with the metric's verdict
   spec = importlib.util.spec_from_file_location(
-    "sim_agreement", Path(__file__).resolve().parents[1] / "experiments" / "sim_agreement.py")
+    "sim_agreement", Path(__file__).resolve().parents[1] / "experiments" / "analysis" / "sim_agreement.py")
   sim_agreement = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(sim_agreement)
   assert sim_agreement.main(["--dataset", str(root), "--sim-rank", str(out),
@@ -369,7 +374,7 @@ def test_sim_rank_reads_a_studys_trials(tmp_path):
   import importlib.util
 
   spec = importlib.util.spec_from_file_location(
-    "sim_rank", Path(__file__).resolve().parents[1] / "experiments" / "sim_rank.py")
+    "sim_rank", Path(__file__).resolve().parents[1] / "experiments" / "analysis" / "sim_rank.py")
   sim_rank = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(sim_rank)
   trials = [
@@ -406,7 +411,7 @@ def test_sim_rank_reads_a_studys_trials(tmp_path):
 
 
 def test_dump_agreement_crosses_a_simulated_dump_with_the_metric(box_setup):
-  """The box dump (a narrow-side grasp, one in mid-air, one through the box) simulated on
+  """The box dump (a narrow-side grasp, one in mid-air, one into the box) simulated on
   both frames: dump_agreement pairs each attempted row's simulated outcome with the
   metric's verdict on that row (checked against metric_verdicts called frame by frame).
   A dump that no longer matches the simulation is refused."""

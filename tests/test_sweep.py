@@ -431,7 +431,7 @@ def test_frame_stride_spreads_the_scored_frames_and_reaches_every_stage(tmp_path
   assert sorted(p.name for p in out.iterdir() if not p.is_symlink()) == ["0000.png", "0004.png"]
 
 
-def test_stage_keys_follow_resolved_config_defaults_inputs_and_code(tmp_path, monkeypatch):
+def test_stage_keys_follow_resolved_config_defaults_inputs_and_versions(tmp_path, monkeypatch):
   from graspjax.search import detector
 
   cfg = tmp_path / "cfg.py"
@@ -470,10 +470,16 @@ def test_stage_keys_follow_resolved_config_defaults_inputs_and_code(tmp_path, mo
   changed = keys()
   assert changed[1] != after[1] and changed[0] == after[0]
   monkeypatch.undo()
-  # another dataset content, and another code version, change every key
+  # another dataset content, and a bumped stage version, change the keys; the code alone does not
   assert keys(S.DatasetRef(ref.path, "digest-2"))[0] != after[0]
   monkeypatch.setattr(keys_lib, "code_version", lambda package="graspjax": "other+code")
-  assert all(a != b for a, b in zip(keys(), after))
+  assert keys() == after
+  monkeypatch.setattr(S.TrainStage, "version", S.TrainStage.version + 1)
+  bumped = keys()
+  assert bumped[0] != after[0] and bumped[1] == after[1]     # the gt dump reads no model
+  monkeypatch.setattr(S.DumpStage, "version", S.DumpStage.version + 1)
+  dumped = keys()
+  assert dumped[0] == bumped[0] and dumped[1] != bumped[1]   # the train stage reads no dump
 
 
 def test_engines_run_every_item_once(tmp_path):

@@ -74,7 +74,7 @@ def test_the_paired_difference_script_splits_labels_holding_equals_and_filters_r
   from pathlib import Path
 
   spec = importlib.util.spec_from_file_location(
-    "paired_difference", Path(__file__).resolve().parents[1] / "experiments" / "paired_difference.py")
+    "paired_difference", Path(__file__).resolve().parents[1] / "experiments" / "analysis" / "paired_difference.py")
   script = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(script)
   rows = {"paper grid, t = 4 cm", "paper grid, no occlusion", "x"}
@@ -96,7 +96,7 @@ def test_the_paired_difference_script_pairs_the_same_trials_across_workdirs(tmp_
   from pathlib import Path
 
   spec = importlib.util.spec_from_file_location(
-    "paired_difference", Path(__file__).resolve().parents[1] / "experiments" / "paired_difference.py")
+    "paired_difference", Path(__file__).resolve().parents[1] / "experiments" / "analysis" / "paired_difference.py")
   script = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(script)
   rng = np.random.default_rng(3)
@@ -140,7 +140,7 @@ def test_the_paired_difference_script_keeps_only_the_scenes_asked_for(tmp_path, 
   from pathlib import Path
 
   spec = importlib.util.spec_from_file_location(
-    "paired_difference", Path(__file__).resolve().parents[1] / "experiments" / "paired_difference.py")
+    "paired_difference", Path(__file__).resolve().parents[1] / "experiments" / "analysis" / "paired_difference.py")
   script = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(script)
   assert script.parse_scenes("104-106, 134") == {104, 105, 106, 134}
@@ -171,7 +171,7 @@ def test_the_outcomes_script_weights_shares_by_grasps_and_groups_by_several_labe
   from pathlib import Path
 
   spec = importlib.util.spec_from_file_location(
-    "outcomes", Path(__file__).resolve().parents[1] / "experiments" / "outcomes.py")
+    "outcomes", Path(__file__).resolve().parents[1] / "experiments" / "analysis" / "outcomes.py")
   script = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(script)
   trials = [({"camera": "kinect", "model": "iid", "where": "fas", "seed": "0"}, 100, 0.5, 0.1, 9.0),

@@ -2,6 +2,8 @@
 
 Both compare the final parameters against an uninterrupted single-process run of the
 same config on a 4-device mesh (in this pytest process: 4 of the 8 fake CPU devices).
+The other trainers (soft-FAS, point-cloud, GG-CNN, Chu) train in two processes with one
+shared workdir the same way (``slow``).
 """
 
 import json
@@ -16,6 +18,7 @@ import jax
 import numpy as np
 import pytest
 from test_train_common import REPO, TINY_CONFIG, TINY_OVERRIDES, tiny_config
+from test_training_loop import planar_tables  # noqa: F401 (a fixture)
 
 from graspjax.avn import trainer as train
 
@@ -114,7 +117,10 @@ def test_sigkill_and_resume_matches_uninterrupted(reference, tmp_path):
   from graspjax.training.checkpoint import Checkpointer
 
   with Checkpointer(workdir / "checkpoints") as c:
-    assert c.all_steps() == [3]  # killed while fetching the batch of step 6
+    saved = c.all_steps()
+  # killed while fetching the batch of step 6; the asynchronous save of step 3 may not have
+  # finished by then (a kill loses a checkpoint in flight; the resume then starts at 0)
+  assert saved in ([], [3]), saved
   resumed = subprocess.run([sys.executable, "-m", "graspjax", "train", "--config", TINY_CONFIG,
                             "--workdir", str(workdir), *_sets(overrides)], env=_env(4), cwd=REPO,
                            capture_output=True, text=True, timeout=600)
@@ -122,4 +128,49 @@ def test_sigkill_and_resume_matches_uninterrupted(reference, tmp_path):
   _assert_same(_final_params(workdir), reference)
   records = [json.loads(l) for l in (workdir / "metrics.jsonl").read_text().splitlines()]
   steps = [r["step"] for r in records if r["kind"] == "train"]
-  assert steps == [2, 4, 4, 6, 8], steps  # first run logged 2, 4; the resumed run 4 (from 3), 6, 8
+  # first run logged 2, 4; the resumed run 4 (from 3), 6, 8 (or 2, 4, 6, 8 from 0)
+  assert steps == ([2, 4, 4, 6, 8] if saved == [3] else [2, 4, 2, 4, 6, 8]), steps
+
+
+TRAINER = textwrap.dedent("""
+  import sys
+  import jax
+  port, pid, kind, workdir, dataset, tables = sys.argv[1:]
+  jax.distributed.initialize(f"127.0.0.1:{port}", 2, int(pid))
+  import test_training_loop as T
+  from graspjax import registry
+  data = None if kind not in T.DATA_KINDS else (dataset, tables)
+  registry.train(T.make_config(kind, data, devices=-1, steps=3), workdir)
+""")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["softfas", "pointnet", "ggcnn", "chu"])
+def test_two_processes_train_every_kind_like_one(kind, tmp_path, request):
+  """Two processes with 2 devices each and one shared workdir train each of the other
+  trainers (graspjax.training.loop) as one process on 4 devices does; every run file is
+  written once."""
+  import test_training_loop as T
+
+  from graspjax import registry
+
+  data = (request.getfixturevalue("tiny_dataset"), request.getfixturevalue("planar_tables")) \
+      if kind in T.DATA_KINDS else None
+  one = registry.train(T.make_config(kind, data, devices=4, steps=3), tmp_path / "one")
+  workdir = tmp_path / "two"
+  port = _free_port()
+  env = _env(2)
+  env["PYTHONPATH"] = str(REPO / "tests") + os.pathsep + env["PYTHONPATH"]
+  args = [str(port), "PID", kind, str(workdir), *(str(p) for p in (data or ("", "")))]
+  procs = [subprocess.Popen([sys.executable, "-c", TRAINER, *[a.replace("PID", str(i)) for a in args]],
+                            env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+           for i in range(2)]
+  outs = [p.communicate(timeout=900)[0] for p in procs]
+  for p, out in zip(procs, outs):
+    assert p.returncode == 0, out[-3000:]
+  restored = T.restore_params(kind, workdir)
+  _assert_same(restored, jax.device_get({"params": one["state"].params, "batch_stats": one["state"].batch_stats}))
+  env_lines = [json.loads(x) for x in (workdir / "environment.jsonl").read_text().splitlines()]
+  assert len(env_lines) == 1 and env_lines[0]["mesh"]["processes"] == 2 and env_lines[0]["mesh"]["devices"] == 4
+  steps = [json.loads(x)["step"] for x in (workdir / "metrics.jsonl").read_text().splitlines()]
+  assert steps == [1, 2, 3]  # process 0 only

@@ -7,7 +7,7 @@ Both paths take the same prepared frames (read, checked, network view and search
 :func:`graspjax.inference._load_views`) and the same per-frame keys, and time only what
 differs, interleaved (A, B, A, B, ...), compiled first:
 
-* A, what ``graspjax dump`` ran until session 4: the AVN once per frame
+* A, what ``graspjax dump`` first ran: the AVN once per frame
   (``InferenceModel.predict_avh``, jitted alone), then one jitted detector call per batch;
 * B, what it runs now: :func:`graspjax.inference.avn_detect`, the AVN and the detector in
   one jitted call per batch (the fused benchmark: frames already in memory);

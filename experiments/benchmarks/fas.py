@@ -116,7 +116,7 @@ def score_dumps(dataset, camera, scene, named_dumps, frames=256):
   return out
 
 
-KINECT_1280x720 = (631.55, 631.21, 638.43, 366.50)  # GRASPNET.md: fx, fy, cx, cy
+KINECT_1280x720 = (631.55, 631.21, 638.43, 366.50)  # docs/graspnet.md: fx, fy, cx, cy
 
 
 def kinect_K(hw):

@@ -4,7 +4,8 @@ What the release does (GouMinghao/rgb_matters ``rgbd_graspnet/data/utils/convert
 ``convert_grasp`` with its ``ModelFreeCollisionDetector`` from
 ``rgbd_graspnet/data/utils/collision.py``, the CPU class of graspnet-baseline's
 ``utils/collision_detector.py``), read from the public sources and rewritten here (no
-code copied); DESIGN.md section 2 lists how it differs from the paper:
+code copied); docs/method.md, "The authors' released search", lists how it
+differs from the paper:
 
 1. The search cloud is the full-resolution frame's point cloud (inside a workspace box:
    the ground-truth foreground's bounding box in the table frame + 2 cm), voxel

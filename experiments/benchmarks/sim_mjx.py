@@ -1,4 +1,4 @@
-"""Can MJX (MuJoCo XLA) batch our grasp attempts, and is it faster here? (issue 19 item 1)
+"""Can MJX (MuJoCo XLA) batch our grasp attempts, and is it faster here?
 
 Builds one benchmark scene exactly as ``graspjax simulate`` does
 (graspjax.sim.scene.load_scene), times C MuJoCo's ``mj_step`` on it, and tries each MJX

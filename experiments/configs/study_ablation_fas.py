@@ -6,14 +6,9 @@ All trials share one trained model; only the dump stage's FAS config changes.
 """
 
 import dataclasses
-import importlib.util
-from pathlib import Path
-
 from graspjax.sweep import Axis, AxisValue, PlotSpec, StudyConfig, TableSpec, Trial  # noqa: F401
 
-_spec = importlib.util.spec_from_file_location("study_common", Path(__file__).with_name("study_common.py"))
-common = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(common)
+from experiments.configs import study_common as common
 
 GRIDS = {
   "paper": ("dump.fas.widths=[0.01,0.02,0.03,0.04,0.05,0.06,0.07,0.08,0.09,0.10]",

@@ -18,7 +18,6 @@ config's ``data.camera``, ``data.dataset``, ``data.tables`` and ``seed``
 
 from __future__ import annotations
 
-import importlib.util
 import os
 from pathlib import Path
 
@@ -135,12 +134,3 @@ def camera_values(field: str = "both") -> tuple[AxisValue, ...]:
   keys = {"both": ("train_camera", "test_camera"), "train": ("train_camera",),
           "test": ("test_camera",)}[field]
   return tuple(AxisValue(c, tuple(f"{k}={c}" for k in keys)) for c in CAMERAS)
-
-
-def load_sibling(name: str):
-  """Import another file of experiments/configs by name (config files are not a package)."""
-  path = Path(__file__).with_name(f"{name}.py")
-  spec = importlib.util.spec_from_file_location(f"_graspjax_config_{name}", path)
-  module = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(module)
-  return module

@@ -1,9 +1,9 @@
-"""Frame handling, before and after (issue 15 items 1-2): what the network sees x what FAS searches.
+"""Frame handling, the first handling and today's: what the network sees x what FAS searches.
 
 Four AVN(RGB)+FAS variants on the same test frames, each camera's AVN trained and tested
 on that camera:
 
-* ``crop / network depth`` (sessions 1-4): the network sees the centred 4:3 crop of the
+* ``crop / network depth`` (the first handling): the network sees the centred 4:3 crop of the
   16:9 frame (trained on such crops), FAS searches the network-resolution depth (128x96
   on ``small``) with the window and buffer as given;
 * ``crop / frame depth``: the same model, FAS on the frame's own depth over the crop;
@@ -19,14 +19,9 @@ are not part of the train stage's key).
   graspjax sweep experiments/configs/study_frame.py:small --set frames=16 --set frame_stride=16
 """
 
-import importlib.util
-from pathlib import Path
-
 from graspjax.sweep import Axis, AxisValue, StudyConfig, TableSpec
 
-_spec = importlib.util.spec_from_file_location("study_common", Path(__file__).with_name("study_common.py"))
-common = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(common)
+from experiments.configs import study_common as common
 
 CROP_TRAIN = ("train.data.frame=crop",)
 NETWORK_DEPTH = ("dump.frame.fas_input=network", "dump.frame.fas_window=fixed")
@@ -61,6 +56,6 @@ def get_config(scale: str = "small") -> StudyConfig:
                 splits=("seen", "similar", "novel")),
     ),
     paper="The paper resizes the whole 1280x720 image to 384x288 for the network and searches "
-    "the full-resolution scene cloud; sessions 1-4 cropped and searched the network "
+    "the full-resolution scene cloud; the first handling cropped and searched the network "
     "resolution. The paper reports no such comparison.",
   )

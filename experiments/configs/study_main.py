@@ -8,14 +8,9 @@ study_common.py.
   graspjax sweep experiments/configs/study_main.py:small
 """
 
-import importlib.util
-from pathlib import Path
-
 from graspjax.sweep import Axis, AxisValue, PlotSpec, StudyConfig, TableSpec, Trial  # noqa: F401
 
-_spec = importlib.util.spec_from_file_location("study_common", Path(__file__).with_name("study_common.py"))
-common = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(common)
+from experiments.configs import study_common as common
 
 
 def get_config(scale: str = "small") -> StudyConfig:

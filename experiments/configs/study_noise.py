@@ -9,14 +9,9 @@ built from the same noisy depth.
   graspjax sweep experiments/configs/study_noise.py:small
 """
 
-import importlib.util
-from pathlib import Path
-
 from graspjax.sweep import Axis, AxisValue, PlotSpec, StudyConfig, TableSpec, Trial  # noqa: F401
 
-_spec = importlib.util.spec_from_file_location("study_common", Path(__file__).with_name("study_common.py"))
-common = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(common)
+from experiments.configs import study_common as common
 
 SIGMAS = (0.0, 0.002, 0.005, 0.01, 0.02)  # metres
 

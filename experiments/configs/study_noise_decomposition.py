@@ -30,14 +30,9 @@ are study_main's, the realsense depth ones study_noise's when they share a stage
     --stages runs/sweeps/stages --set frames=4 --set frame_stride=64
 """
 
-import importlib.util
-from pathlib import Path
-
 from graspjax.sweep import Axis, AxisValue, PlotSpec, StudyConfig, TableSpec, Trial  # noqa: F401
 
-_spec = importlib.util.spec_from_file_location("study_common", Path(__file__).with_name("study_common.py"))
-common = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(common)
+from experiments.configs import study_common as common
 
 SIGMA = 0.01
 """Std [m] of the iid and correlated models (study_noise.py's 0.01 level)."""

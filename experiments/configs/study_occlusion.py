@@ -1,4 +1,4 @@
-"""Occlusion-aware FAS (issue 20): the space behind the observed surface counts as occupied.
+"""Occlusion-aware FAS: the space behind the observed surface counts as occupied.
 
 One trained AVN(RGB) per camera and seed (the main study's model, shared through the stage
 store); only the dump stage's FAS changes. The search treats the space behind each valid
@@ -7,19 +7,14 @@ depth pixel, along its camera ray, as occupied up to a thickness ``t``
 surface). Each thickness runs on the paper's grid (10 widths x 5 offsets); the released
 code's single 0.10 m width runs without and with the unbounded model. Read the AP beside
 the share of scored grasps that collide and that are empty
-(``python experiments/outcomes.py WORKDIR --axis fas --stages STORE``).
+(``python -m experiments.analysis outcomes WORKDIR --axis fas --stages STORE``).
 
   graspjax sweep experiments/configs/study_occlusion.py:small
 """
 
-import importlib.util
-from pathlib import Path
-
 from graspjax.sweep import Axis, AxisValue, PlotSpec, StudyConfig, TableSpec, Trial  # noqa: F401
 
-_spec = importlib.util.spec_from_file_location("study_common", Path(__file__).with_name("study_common.py"))
-common = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(common)
+from experiments.configs import study_common as common
 
 WIDTH_010 = ("dump.fas.widths=[0.10]",)
 VARIANTS = (

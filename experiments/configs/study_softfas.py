@@ -1,4 +1,4 @@
-"""Training through the soft FAS (issue 20): fine-tune a trained AVN with and without the search's loss.
+"""Training through the soft FAS: fine-tune a trained AVN with and without the search's loss.
 
 Every row fine-tunes the same trained AVN(RGB) (``train.softfas.init_from=RUN``, a
 train_small.py workdir: pass it with ``--set``) for the same steps, learning rate, data
@@ -22,14 +22,9 @@ The camera is the base's (realsense); for the other camera add ``--set train_cam
 
 SCALES = ("tiny", "small")
 
-import importlib.util
-from pathlib import Path
-
 from graspjax.sweep import Axis, AxisValue, PlotSpec, StudyConfig, TableSpec, Trial  # noqa: F401
 
-_spec = importlib.util.spec_from_file_location("study_common", Path(__file__).with_name("study_common.py"))
-common = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(common)
+from experiments.configs import study_common as common
 
 FINE_TUNE = ("train.steps=300", "train.optim.learning_rate=0.0001", "train.optim.warmup_steps=20")
 VARIANTS = (("AVH loss only (control)", "avh"), ("AVH + soft-FAS loss", ""),

@@ -1,4 +1,4 @@
-"""The released code's protocol switches (issue 15 item 3) against the paper's search, on
+"""The released code's protocol switches against the paper's search, on
 the main table's AVN(RGB) models: the authors' released search (width 0.10 m, 3 shifts
 along the camera z axis, density tests on a 5 mm voxel cloud), and the ground-truth
 segmentation workspace mask on candidates, which USES GROUND TRUTH (so named in every
@@ -7,14 +7,9 @@ row). Dumps only: each camera's AVN is the main study's (shared through the stag
   graspjax sweep experiments/configs/study_switches.py:small
 """
 
-import importlib.util
-from pathlib import Path
-
 from graspjax.sweep import Axis, AxisValue, StudyConfig, TableSpec
 
-_spec = importlib.util.spec_from_file_location("study_common", Path(__file__).with_name("study_common.py"))
-common = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(common)
+from experiments.configs import study_common as common
 
 AVN = ("source=avn",) + common.train_set("modality", "rgb")
 GT_MASK = ("dump.frame.gt_workspace_mask=true",)

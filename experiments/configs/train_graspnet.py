@@ -27,8 +27,8 @@ def get_config(arg: str = "realsense") -> TrainConfig:
                     dtype="bfloat16", modality="rgb"),
     labels=LabelConfig(num_views=60, num_angles=6, grid=(72, 96)),
     data=PipelineConfig(dataset=os.environ.get("GRASPNET_ROOT", "data/graspnet"), camera=camera,
-                        split="train", batch_size=16, image_wh=(384, 288), num_workers=4,
-                        labels="store"),  # device-resident grasp tables (issue 4)
+                        split="train", batch_size=16, image_wh=(384, 288),
+                        labels="store"),  # device-resident grasp tables; workers: the host's cores
     loss=LossConfig(kind="l2"),
     optim=OptimConfig(learning_rate=1e-3, schedule="step", decay_every=20_000, decay_factor=0.1),
     steps=60_000,

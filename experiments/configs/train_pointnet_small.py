@@ -9,21 +9,16 @@ ground-truth crop, for training only). Budget: 6,000 steps of 2 frames, the 12,0
 the AVN of train_small.py sees (about 16 min on 2 CPU cores: 12.5 frames/s measured).
 """
 
-import importlib.util
-from pathlib import Path
-
 from graspjax.pointnet.decode import DecodeConfig
 from graspjax.pointnet.targets import TargetConfig
 from graspjax.pointnet.trainer import DataConfig, PointNetTrainConfig
 from graspjax.avn.trainer import OptimConfig
 
+from experiments.configs import train_pointnet_tiny
+
 
 def _tiny_model():
-  path = Path(__file__).with_name("train_pointnet_tiny.py")
-  spec = importlib.util.spec_from_file_location("_train_pointnet_tiny", path)
-  module = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(module)
-  return module.TINY_MODEL
+  return train_pointnet_tiny.TINY_MODEL
 
 
 def get_config(arg: str = "") -> PointNetTrainConfig:

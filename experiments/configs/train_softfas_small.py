@@ -8,18 +8,10 @@ AVH-only comparison. To fine-tune a trained train_small.py run instead:
 same settings).
 """
 
-import importlib.util
-from pathlib import Path
-
 from graspjax.avn.softfas_trainer import SoftFASTrainConfig
 
-
-def _load(name):
-  spec = importlib.util.spec_from_file_location(f"_softfas_{name[:-3]}", Path(__file__).with_name(name))
-  module = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(module)
-  return module
+from experiments.configs import train_small, train_softfas_tiny
 
 
 def get_config(arg: str = "") -> SoftFASTrainConfig:
-  return _load("train_softfas_tiny.py").softfas_config(_load("train_small.py").get_config(""), arg)
+  return train_softfas_tiny.softfas_config(train_small.get_config(""), arg)

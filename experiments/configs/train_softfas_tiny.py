@@ -15,21 +15,17 @@ run differ only in the loss.
 """
 
 import dataclasses
-import importlib.util
-from pathlib import Path
 
 from graspjax.search.fas import FASConfig
 from graspjax.avn.softfas_trainer import SoftFASLossConfig, SoftFASTrainConfig
 
-BASE = "train_tiny.py"
+from experiments.configs import train_tiny
+
 LEARNED_DIMS = ("height", "finger_width", "depth_base")
 
 
 def _base():
-  spec = importlib.util.spec_from_file_location("_softfas_base", Path(__file__).with_name(BASE))
-  module = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(module)
-  return module.get_config("")
+  return train_tiny.get_config("")
 
 
 def softfas_config(base, arg: str) -> SoftFASTrainConfig:
@@ -41,7 +37,7 @@ def softfas_config(base, arg: str) -> SoftFASTrainConfig:
   elif arg == "avh":
     loss = dataclasses.replace(loss, weight_feasibility=0.0, weight_quality=0.0)
   elif arg:
-    raise ValueError(f"{BASE.replace('train_', 'train_softfas_')}: unknown variant {arg!r}; "
+    raise ValueError(f"train_softfas config: unknown variant {arg!r}; "
                      "expected '', 'dims' or 'avh'")
   fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
   return SoftFASTrainConfig(**fields, softfas=loss)

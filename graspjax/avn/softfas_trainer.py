@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import os
 from pathlib import Path
 from typing import Any, Literal
@@ -65,15 +66,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from etils import epath
 
 from graspjax import config as config_lib
 from graspjax.avn import labels, losses
 from graspjax.avn import network as avn
 from graspjax.avn import trainer as train_lib
-from graspjax.io import atomic_write_text
+from graspjax.data import augment
 from graspjax.search import detector
 from graspjax.search import fas as fas_lib
 from graspjax.search import soft as soft_lib
+from graspjax.training import loop
+from graspjax.training import mesh as mesh_lib
+from graspjax.training.checkpoint import restore_on_first_device
 
 DIM_FIELDS: tuple[str, ...] = fas_lib.GripperDims._fields
 """The :class:`graspjax.search.fas.GripperDims` fields, in the order of the state's log-scales."""
@@ -433,7 +438,7 @@ def objective(params, gripper, batch_stats, batch: dict, targets, quality, confi
   are ``avh_loss`` and the :func:`softfas_terms` entries."""
   s = config.softfas
   logits, aux = avn.apply({"params": params, "batch_stats": batch_stats}, batch, config.model, train=True)
-  avh = losses.avh_loss(logits, targets, config.loss, train_lib._valid_mask(batch))
+  avh = losses.avh_loss(logits, targets, config.loss, mesh_lib.valid_mask(batch))
   terms = softfas_terms(logits, batch, quality, gripper, config, per_candidate)
   loss = (avh + s.weight_feasibility * (1.0 - terms["expected_feasibility"])
           + s.weight_quality * (1.0 - terms["expected_quality"]))
@@ -458,6 +463,7 @@ def train_step(state: SoftFASState, batch: dict, rng: jax.Array, config: SoftFAS
     return state.replace(step=new.step, params=new.params, opt_state=new.opt_state,
                          batch_stats=new.batch_stats), metrics
   del rng
+  batch = augment.apply(batch, config.data.image_wh)  # data.augment='device'
   targets = labels.avh_from_batch(batch, config.labels, tables=tables)
   quality = label_quality(batch, config, targets, tables)
   (loss, (batch_stats, extra)), (g_params, g_gripper) = jax.value_and_grad(
@@ -507,18 +513,19 @@ def learned_gripper(state: SoftFASState, config: SoftFASTrainConfig) -> dict:
 
 
 def train(config: SoftFASTrainConfig, workdir: str | os.PathLike, **kwargs) -> dict:
-  """Train (or resume) in ``workdir``: :func:`graspjax.avn.trainer.train` with this module's
+  """Train (or resume) in ``workdir`` through :func:`graspjax.training.loop.run`: the AVN's
+  trainer (:func:`graspjax.avn.trainer.make_trainer`: data, evaluation) with this module's
   state and step (same layout, metrics, checkpoints and evaluation). With
-  ``softfas.learn_dims`` also writes ``workdir/gripper.json`` (:func:`learned_gripper`).
-  ``kwargs`` go to :func:`graspjax.avn.trainer.train`."""
-  import json  # noqa: PLC0415
-
+  ``softfas.learn_dims`` also writes ``workdir/gripper.json`` (:func:`learned_gripper`,
+  process 0). ``kwargs`` go to :func:`graspjax.avn.trainer.make_trainer`."""
   if not isinstance(config, SoftFASTrainConfig):
-    raise TypeError(f"softfas_train.train: expected a SoftFASTrainConfig, got {type(config).__name__}")
-  result = train_lib.train(config, workdir, make_state=create_state, make_step=make_train_step, **kwargs)
-  if config.softfas.learn_dims and jax.process_index() == 0:
+    raise TypeError(f"softfas_trainer.train: expected a SoftFASTrainConfig, got {type(config).__name__}")
+  trainer = train_lib.make_trainer(config, make_state=create_state, make_step=make_train_step, **kwargs)
+  result = loop.run(trainer, workdir)
+  if config.softfas.learn_dims:
     result["gripper"] = learned_gripper(result["state"], config)
-    atomic_write_text(Path(workdir) / "gripper.json", json.dumps(result["gripper"], indent=2) + "\n")
+    if loop.is_main_process():
+      loop.write_text(epath.Path(workdir) / "gripper.json", json.dumps(result["gripper"], indent=2) + "\n")
   return result
 
 
@@ -532,8 +539,6 @@ def load_run_config(workdir: str | os.PathLike) -> SoftFASTrainConfig:
 
 def restore(workdir: str | os.PathLike, step: int | None = None) -> tuple[SoftFASTrainConfig, SoftFASState]:
   """``(config, state)`` of a run's latest (or ``step``) checkpoint, on the first local device."""
-  from graspjax.training.checkpoint import restore_on_first_device  # noqa: PLC0415
-
   config = load_run_config(workdir)
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
   state = restore_on_first_device(Path(workdir) / "checkpoints", abstract, step)

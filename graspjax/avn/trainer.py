@@ -18,11 +18,12 @@ The same code runs on one CPU, on 8 fake CPU devices, on one GPU and on many hos
   ``PartitionSpec('data')`` on a ``jax.make_mesh`` mesh; XLA inserts the gradient
   all-reduce, and BatchNorm statistics are over the global batch, so 1 device and N
   devices compute the same step.
-* :func:`train` is the loop: resume from the latest checkpoint (params, optimizer
-  state, batch stats, step and the grain iterator, via :mod:`graspjax.training.checkpoint`),
-  JSON-lines metrics from process 0, a tqdm bar, a clear stop on a NaN/inf loss,
-  periodic held-out AVH evaluation (precision / recall at the top-k classes per cell).
-  The resolved config is written to ``workdir/config.json``.
+* :func:`make_trainer` describes the AVN to :func:`graspjax.training.loop.run` (the loop
+  every trainer shares: resume of params, optimizer state, batch stats, step and the
+  grain iterator, checkpoints, JSON-lines metrics from process 0, a tqdm bar, a clear
+  stop on a NaN/inf loss, the eval schedule, ``config.json`` and ``environment.jsonl``);
+  its evaluation is held-out AVH precision / recall at the top-k classes per cell
+  (:func:`eval_step`, :func:`summarise_eval`). :func:`train` runs it.
 * :func:`restore_for_inference` ``(workdir) -> InferenceModel(config, variables)``
   (unpacks as a pair; ``.predict_avh(rgb, depth, K)`` runs the net on one frame).
 
@@ -38,28 +39,31 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib
 import json
 import math
 import os
-import sys
-import time
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import flax.struct
+import grain
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jax.sharding import NamedSharding, PartitionSpec
 
 from graspjax import config as config_lib
 from graspjax import geometry
 from graspjax.avn import labels, losses
 from graspjax.avn import network as avn
-from graspjax.data import pipeline
-from graspjax.data.pipeline import PipelineConfig
-from graspjax.io import atomic_write_text
+from graspjax.data import augment, pipeline
+from graspjax.data.pipeline import DeviceIterator, PipelineConfig
+from graspjax.training import loop
+from graspjax.training import mesh as mesh_lib
+from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
+from graspjax.training.loop import NonFiniteLossError, summarise_steps  # noqa: F401 (re-exported)
+from graspjax.training.mesh import batch_sharding, state_shardings  # noqa: F401 (re-exported)
 
 # ------------------------------------------------------------------------- configs
 
@@ -234,25 +238,9 @@ def init_state(rng: jax.Array, config: TrainConfig) -> TrainState:
 
 
 def make_mesh(config: TrainConfig) -> jax.sharding.Mesh:
-  """The ('data',) mesh of ``config.mesh_shape`` (-1: every device of every process)."""
-  shape = tuple(config.mesh_shape)
-  if len(shape) != 1:
-    raise config_lib.ConfigError(f"mesh_shape {shape}: only a 1-D ('data',) mesh is supported")
-  n = jax.device_count() if shape[0] == -1 else shape[0]
-  if n > jax.device_count():
-    raise config_lib.ConfigError(f"mesh_shape {shape} needs {n} devices; {jax.device_count()} exist")
-  return pipeline.make_mesh(n)
-
-
-def state_shardings(abstract_state: TrainState, mesh) -> TrainState:
-  """Sharding of every state leaf: replicated over the mesh (pure data parallelism)."""
-  replicated = NamedSharding(mesh, PartitionSpec())
-  return jax.tree_util.tree_map(lambda _: replicated, abstract_state)
-
-
-def batch_sharding(mesh) -> NamedSharding:
-  """Batches are split along their leading axis over 'data'."""
-  return NamedSharding(mesh, PartitionSpec("data"))
+  """The ('data',) mesh of ``config.mesh_shape`` (-1: every device of every process;
+  :func:`graspjax.training.mesh.make_mesh`)."""
+  return mesh_lib.make_mesh(config.mesh_shape)
 
 
 def create_state(config: TrainConfig, mesh) -> tuple[TrainState, TrainState]:
@@ -260,10 +248,8 @@ def create_state(config: TrainConfig, mesh) -> tuple[TrainState, TrainState]:
 
   With ``config.init_from`` the encoder is overwritten by torchvision weights.
   """
-  rng = jax.random.key(config.seed)
-  abstract = jax.eval_shape(functools.partial(init_state, config=config), rng)
-  shardings = state_shardings(abstract, mesh)
-  state = jax.jit(functools.partial(init_state, config=config), out_shardings=shardings)(rng)
+  state, shardings = mesh_lib.init_replicated(functools.partial(init_state, config=config),
+                                              jax.random.key(config.seed), mesh)
   if config.init_from:
     host = {"params": jax.device_get(state.params), "batch_stats": jax.device_get(state.batch_stats)}
     loaded = avn.load_torchvision_resnet(config.init_from, host, config.model)
@@ -276,12 +262,6 @@ def create_state(config: TrainConfig, mesh) -> tuple[TrainState, TrainState]:
 
 
 # ------------------------------------------------------------------------ the step
-
-
-def _valid_mask(batch):
-  if "valid" not in batch:
-    return None
-  return batch["valid"].astype(jnp.float32)[:, None, None, None]
 
 
 def train_step(state: TrainState, batch: dict, rng: jax.Array, config: TrainConfig,
@@ -302,8 +282,9 @@ def train_step(state: TrainState, batch: dict, rng: jax.Array, config: TrainConf
   ``grad_norm``, ``learning_rate``, ``positive_fraction`` (of the targets).
   """
   del rng  # folded per step by callers that need randomness: jax.random.fold_in(rng, state.step)
+  batch = augment.apply(batch, config.data.image_wh)  # data.augment='device': crop + jitter here
   targets = labels.avh_from_batch(batch, config.labels, tables=tables)
-  mask = _valid_mask(batch)
+  mask = mesh_lib.valid_mask(batch)
 
   def loss_fn(params):
     logits, aux = avn.apply(
@@ -392,6 +373,7 @@ def eval_step(state: TrainState, batch: dict, config: TrainConfig,
 
   ``tables``: the eval split's device table store when the batch carries ``table_index``.
   """
+  batch = augment.apply(batch, config.data.image_wh)
   targets = labels.avh_from_batch(batch, config.labels, tables=tables)
   logits, _ = avn.apply(
     {"params": state.params, "batch_stats": state.batch_stats}, batch, config.model, train=False
@@ -399,7 +381,7 @@ def eval_step(state: TrainState, batch: dict, config: TrainConfig,
   valid = batch["valid"].astype(bool) if "valid" in batch else None
   counts = avh_topk_counts(losses.avh_scores(logits, config.loss), targets, tuple(config.eval_topk), valid)
   n = jnp.sum(valid) if valid is not None else jnp.asarray(logits.shape[0])
-  mask = _valid_mask(batch)
+  mask = mesh_lib.valid_mask(batch)
   counts["loss_sum"] = losses.avh_loss(logits, targets, config.loss, mask) * n
   counts["frames"] = n.astype(jnp.float32)
   return counts
@@ -412,14 +394,14 @@ def evaluate(state, batches, config: TrainConfig, jitted=None, tables=None) -> d
   ``tables``: the split's device table store (``data.labels='store'``).
   """
   fn = jitted or jax.jit(functools.partial(eval_step, config=config))
-  total = None
-  for i, batch in enumerate(batches):
-    if config.eval_batches and i >= config.eval_batches:
-      break
-    c = jax.device_get(fn(state, batch) if tables is None else fn(state, batch, tables=tables))
-    total = c if total is None else {k: total[k] + c[k] for k in total}
-  if total is None:
-    return {}
+  step = fn if tables is None else (lambda s, b: fn(s, b, tables=tables))  # noqa: E731
+  return loop.evaluate(step, state, batches, functools.partial(summarise_eval, config=config),
+                       config.eval_batches)
+
+
+def summarise_eval(total: dict, config: TrainConfig) -> dict:
+  """The eval summary of :func:`eval_step` counts summed over a split: precision / recall
+  at k (:func:`summarise_counts`), the mean ``loss`` per frame and ``frames``."""
   out = summarise_counts(total, tuple(config.eval_topk))
   out["loss"] = float(total["loss_sum"]) / max(float(total["frames"]), 1.0)
   out["frames"] = float(total["frames"])
@@ -474,10 +456,6 @@ class _RandomBatches:
 
 def random_iterator(config: TrainConfig, mesh, train: bool = True):
   """Checkpointable iterator of random-source batches on ``mesh`` (global arrays)."""
-  import grain
-
-  from graspjax.data.pipeline import DeviceIterator
-
   if train:
     n = 2**40
   else:
@@ -516,54 +494,6 @@ def load_label_tables(config: TrainConfig, mesh, split: str | None = None):
 # ---------------------------------------------------------------------------- loop
 
 
-def summarise_steps(pending: list, done: int, seconds: float, batch_size: int, where: str,
-                    rate_name: str = "images_per_second") -> dict:
-  """The mean of the metrics of the last ``len(pending)`` steps (ending at step ``done``)
-  plus ``rate_name`` (images per second over ``seconds``); one host transfer.
-
-  Raises :class:`NonFiniteLossError` naming the first bad step and ``where`` (the workdir
-  and last checkpoint) on a NaN/inf loss. Shared by every training loop (the AVN's and the
-  comparators')."""
-  host = jax.device_get(pending)
-  losses_ = np.array([m["loss"] for m in host])
-  if not np.all(np.isfinite(losses_)):
-    bad = done - len(pending) + int(np.argmin(np.isfinite(losses_)))
-    raise NonFiniteLossError(
-      f"non-finite training loss {losses_[~np.isfinite(losses_)][0]} at step {bad + 1} ({where}). "
-      f"Lower optim.learning_rate or set optim.grad_clip_norm.")
-  last = {k: float(np.mean([m[k] for m in host])) for k in host[0]}
-  last[rate_name] = len(pending) * batch_size / max(seconds, 1e-9)
-  return last
-
-
-class NonFiniteLossError(FloatingPointError):
-  """The training loss became NaN or infinite."""
-
-
-class _MetricsWriter:
-  """JSON lines to ``workdir/metrics.jsonl`` from process 0 only."""
-
-  def __init__(self, path: Path):
-    self.enabled = jax.process_index() == 0
-    self.path = path
-    self._f = open(path, "a") if self.enabled else None
-
-  def write(self, record: dict) -> None:
-    if self._f is not None:
-      self._f.write(json.dumps(record, sort_keys=True) + "\n")
-      self._f.flush()
-
-  def close(self):
-    if self._f is not None:
-      self._f.close()
-
-
-def write_config(workdir: Path, config: TrainConfig) -> None:
-  """``workdir/config.json``: the resolved config (process 0; atomic)."""
-  if jax.process_index() == 0:
-    atomic_write_text(workdir / "config.json", config_lib.to_json(config) + "\n")
-
-
 RUN_EXTENSIONS: dict[str, str] = {
   "softfas": "graspjax.avn.softfas_trainer:restore_for_inference",
 }
@@ -597,12 +527,48 @@ def load_run_config(workdir: str | os.PathLike) -> TrainConfig:
   return config_lib.from_json(TrainConfig, path.read_text())
 
 
+def make_trainer(config: TrainConfig, *, train_iterator=None, make_eval_iterator=None, tables=None,
+                 eval_tables=None, make_state=None, make_step=None) -> loop.Trainer:
+  """The AVN as a :class:`graspjax.training.loop.Trainer` (arguments as :func:`train`)."""
+  config.validate()
+  mesh = mesh_lib.make_mesh(config.mesh_shape, config.batch_size)
+  if train_iterator is None:
+    train_iterator, default_eval = make_iterators(config, mesh)
+    make_eval_iterator = make_eval_iterator or default_eval
+  if tables is None:
+    tables = load_label_tables(config, mesh)
+  if eval_tables is None and make_eval_iterator is not None and config.eval_split:
+    eval_tables = load_label_tables(config, mesh, config.eval_split)
+  state, shardings = (make_state or create_state)(config, mesh)
+  jitted_step = (make_step or make_train_step)(config, shardings)
+  jitted_eval = jax.jit(functools.partial(eval_step, config=config))
+  if tables is None:
+    step = jitted_step
+  else:
+    def step(state, batch, rng):
+      return jitted_step(state, batch, rng, tables)
+  if eval_tables is None:
+    evaluate_batch = jitted_eval
+  else:
+    def evaluate_batch(state, batch):
+      return jitted_eval(state, batch, tables=eval_tables)
+  return loop.Trainer(
+    config=config, mesh=mesh, state=state, shardings=shardings, train_step=step,
+    train_batches=lambda start: train_iterator, batch_size=config.batch_size,
+    checkpoint_iterator=True, eval_step=evaluate_batch if make_eval_iterator else None,
+    eval_batches=make_eval_iterator, summarise_eval=functools.partial(summarise_eval, config=config),
+    eval_limit=config.eval_batches,
+    eval_split=config.eval_split if config.source == "pipeline" else "random")
+
+
 def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=None, make_eval_iterator=None,
           tables=None, eval_tables=None, make_state=None, make_step=None) -> dict:
-  """Train (or resume) in ``workdir``; returns the final metrics (and eval summary).
+  """Train (or resume) in ``workdir`` through :func:`graspjax.training.loop.run`; returns
+  the final metrics (and eval summary).
 
   Layout: ``config.json`` (resolved config), ``metrics.jsonl`` (one JSON object per
-  log / eval event, process 0), ``checkpoints/<step>/`` (Orbax).
+  log / eval event, process 0), ``environment.jsonl`` (one line per start),
+  ``checkpoints/<step>/`` (Orbax: the state and the data iterator).
 
   Args:
     config: the run config (validated here).
@@ -618,78 +584,12 @@ def train(config: TrainConfig, workdir: str | os.PathLike, *, train_iterator=Non
       ``make_step(config, shardings) -> step`` (default :func:`make_train_step`). The
       state must carry ``step``, ``params`` and ``batch_stats`` (what evaluation reads).
 
-  Raises: :class:`NonFiniteLossError` on a NaN/inf loss (naming the step).
+  Raises: :class:`graspjax.training.loop.NonFiniteLossError` on a NaN/inf loss (naming the step).
   """
-  from tqdm import tqdm
-
-  from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
-
-  config.validate()
-  workdir = Path(workdir)
-  workdir.mkdir(parents=True, exist_ok=True)
-  write_config(workdir, config)
-  mesh = make_mesh(config)
-  if config.batch_size % mesh.size:
-    raise config_lib.ConfigError(f"data.batch_size {config.batch_size} is not divisible by the {mesh.size} devices of the mesh")
-  if train_iterator is None:
-    train_iterator, default_eval = make_iterators(config, mesh)
-    make_eval_iterator = make_eval_iterator or default_eval
-
-  if tables is None:
-    tables = load_label_tables(config, mesh)
-  if eval_tables is None and make_eval_iterator is not None and config.eval_split:
-    eval_tables = load_label_tables(config, mesh, config.eval_split)
-
-  state, shardings = (make_state or create_state)(config, mesh)
-  ckpt = Checkpointer(workdir / "checkpoints", max_to_keep=config.keep_checkpoints)
-  start = ckpt.latest_step()
-  if start is not None:
-    state = ckpt.restore(start, abstract_with_sharding(state, shardings), train_iterator)
-  start = int(jax.device_get(state.step))
-  step_fn = (make_step or make_train_step)(config, shardings)
-  eval_fn = jax.jit(functools.partial(eval_step, config=config))
-  rng = jax.random.key(config.seed + 1)
-  writer = _MetricsWriter(workdir / "metrics.jsonl")
-  main = jax.process_index() == 0
-  bar = tqdm(total=config.steps, initial=start, desc="train", disable=not (main and config.progress),
-             dynamic_ncols=True, file=sys.stderr)
-  pending = []
-  last = {}
-  t0 = time.perf_counter()
-
-  def run_eval(step):
-    if make_eval_iterator is None or not (config.eval_every or step == config.steps):
-      return {}
-    summary = evaluate(state, make_eval_iterator(), config, eval_fn, tables=eval_tables)
-    if summary:
-      writer.write({"kind": "eval", "step": step, "split": config.eval_split if config.source == "pipeline" else "random", **summary})
-    return summary
-
-  summary = {}
-  try:
-    for step in range(start, config.steps):
-      batch = next(train_iterator)
-      with jax.transfer_guard("disallow"):
-        state, metrics = step_fn(state, batch, rng) if tables is None else step_fn(state, batch, rng, tables)
-      pending.append(metrics)
-      done = step + 1
-      bar.update(1)
-      if done % config.log_every == 0 or done == config.steps:
-        last = summarise_steps(pending, done, time.perf_counter() - t0, config.batch_size,
-                               f"workdir {workdir}; last checkpoint: step {ckpt.latest_step()}")
-        writer.write({"kind": "train", "step": done, **last})
-        bar.set_postfix(loss=f"{last['loss']:.4g}")
-        pending = []
-        t0 = time.perf_counter()
-      if done % config.checkpoint_every == 0 or done == config.steps:
-        ckpt.save(done, state, train_iterator)
-      if (config.eval_every and done % config.eval_every == 0) or done == config.steps:
-        summary = run_eval(done) or summary
-  finally:
-    bar.close()
-    writer.close()
-    ckpt.close()
-  return {"train": last, "eval": summary, "step": int(jax.device_get(state.step)), "state": state}
+  trainer = make_trainer(config, train_iterator=train_iterator, make_eval_iterator=make_eval_iterator,
+                         tables=tables, eval_tables=eval_tables, make_state=make_state,
+                         make_step=make_step)
+  return loop.run(trainer, workdir)
 
 
 # ------------------------------------------------------------------------ inference
@@ -734,12 +634,8 @@ def restore_for_inference(workdir: str | os.PathLike, step: int | None = None) -
   Arrays come back on the first local device. Raises FileNotFoundError when
   ``workdir`` has no config.json or no checkpoint.
   """
-  from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
-
   extension = _run_extension(workdir)
   if extension is not None:
-    import importlib  # noqa: PLC0415
-
     module, _, name = RUN_EXTENSIONS[extension].partition(":")
     return getattr(importlib.import_module(module), name)(workdir, step)
   config = load_run_config(workdir)

@@ -97,3 +97,88 @@ def default_camera(root, camera: str | None) -> str:
     if any((d / name).is_dir() for d in scenes.glob("scene_*")):
       return name
   raise ValueError(f"{scenes}: no scene has a kinect/ or realsense/ folder")
+
+
+def check_positive(value: int, flag: str) -> None:
+  """Refuse a count flag below 1, naming it."""
+  if value < 1:
+    raise ValueError(f"{flag}: expected an integer >= 1, got {value}")
+
+
+TRAIN_BYTES_PER_PIXEL = 1000
+"""A rough lower bound on the memory one training sample takes per input pixel (float32
+activations kept for the backward pass of a ResNet encoder and the AVN decoder, inputs,
+labels): 384 x 288 -> about 0.11 GB. Only a batch well past the machine is refused."""
+
+
+def training_frames(data) -> tuple[int, int]:
+  """``(frames, scenes)`` a pipeline config trains on: the frames on disk of the scenes of
+  ``data.split`` (or ``data.scenes``), restricted to ``data.frames`` (a tuple of ids, or a
+  count spread by ``data.frame_stride``)."""
+  from graspjax.data.graspnet import GraspNetDataset, frame_subset
+
+  ds = GraspNetDataset(data.dataset, data.camera)
+  scenes = ds.scene_ids(list(getattr(data, "scenes", ()) or ()) or data.split, missing="skip")
+  wanted = getattr(data, "frames", ())
+  total = 0
+  for s in scenes:
+    ids = ds.frame_ids(s)
+    if isinstance(wanted, int):
+      ids = frame_subset(ids, wanted, getattr(data, "frame_stride", 1))
+    elif wanted:
+      ids = sorted(set(ids) & {int(f) for f in wanted})
+    total += len(ids)
+  return total, len(scenes)
+
+
+def available_memory() -> tuple[int, str]:
+  """``(bytes, what)``: the memory a training step can use, the accelerators' together
+  (``memory_stats()['bytes_limit']``) or, on the CPU backend, the machine's RAM."""
+  import os
+
+  import jax
+
+  devices = jax.local_devices()
+  if devices and devices[0].platform != "cpu":
+    limits = [(d.memory_stats() or {}).get("bytes_limit", 0) for d in devices]
+    if all(limits):
+      return int(sum(limits)), f"the {len(devices)} {devices[0].device_kind} device(s)' memory"
+  return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"), "this machine's memory"
+
+
+def check_training_data(cfg) -> None:
+  """Refuse a training config whose batch cannot be filled or cannot fit.
+
+  For a config with a ``data`` section read from a dataset (``source`` 'pipeline'): the
+  global ``data.batch_size`` must not exceed the frames it trains on
+  (:func:`training_frames`), and ``batch_size x W x H x`` :data:`TRAIN_BYTES_PER_PIXEL`
+  must fit :func:`available_memory`.
+
+  Raises: :class:`graspjax.config.ConfigError` naming the field, the frame count or the
+  estimate.
+  """
+  from graspjax.config import ConfigError
+
+  data = getattr(cfg, "data", None)
+  if data is None or getattr(cfg, "source", "pipeline") != "pipeline":
+    return
+  batch = getattr(data, "batch_size", 0)
+  if not batch or not getattr(data, "dataset", ""):
+    return
+  from pathlib import Path
+
+  if (Path(data.dataset) / "scenes").is_dir():  # else the trainer names the missing dataset
+    frames, scenes = training_frames(data)
+    if scenes and batch > frames:
+      raise ConfigError(f"data.batch_size {batch} is larger than the {frames} frame(s) of split "
+                        f"{data.split!r} in {data.dataset} (camera {data.camera}, {scenes} "
+                        f"scene(s)): set data.batch_size to at most {frames}")
+  w, h = (int(x) for x in getattr(data, "image_wh", (384, 288)))
+  estimate = batch * w * h * TRAIN_BYTES_PER_PIXEL
+  limit, what = available_memory()
+  if estimate > limit:
+    most = max(limit // (w * h * TRAIN_BYTES_PER_PIXEL), 1)
+    raise ConfigError(f"data.batch_size {batch} at {w}x{h} needs roughly "
+                      f"{estimate / 2**30:.0f} GiB (a rough lower bound), more than {what} "
+                      f"({limit / 2**30:.0f} GiB): lower "
+                      f"data.batch_size (at most about {most})")

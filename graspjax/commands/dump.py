@@ -29,6 +29,10 @@ def register(sub) -> None:
                  help="network input W,H (sources gt/random; avn takes the checkpoint's)")
   p.add_argument("--batch-size", type=int, default=4, help="frames per detector call")
   p.add_argument("--overwrite", action="store_true", help="recompute frames that already exist")
+  p.add_argument("--skip-missing", action="store_true",
+                 help="dump the requested frames that can be read and list those whose RGB or "
+                 "depth file is missing under 'skipped' in DUMP/dump_config.json (default: refuse "
+                 "them)")
   p.add_argument("--quiet", action="store_true", help="no progress bar")
   _common.add_set_arg(p, "override a DetectorConfig field, e.g. --set top_n=500 --set fas.widths=[0.1]; "
                       "with --source gt, labels.K=V sets a LabelConfig field of the ground-truth AVH, "
@@ -45,6 +49,7 @@ def run(args) -> int:
   from graspjax.data.graspnet import GraspNetDataset
 
   _common.check_frame_args(args.frames, args.frame_stride)
+  _common.check_positive(args.batch_size, "--batch-size")
   ds = GraspNetDataset(args.dataset, args.camera)
   scenes = _common.select_scenes(ds, args.split, args.scenes, args.allow_partial_split)
   model = None
@@ -57,5 +62,6 @@ def run(args) -> int:
     image_wh=parse_wh(args.image_wh), seed=args.seed, frames=args.frames,
     frame_stride=args.frame_stride, batch_size=args.batch_size)
   inference.dump(ds, scenes, args.out, config, checkpoint=args.checkpoint or None, model=model,
-                 tables=args.tables or None, overwrite=args.overwrite, progress=not args.quiet)
+                 tables=args.tables or None, overwrite=args.overwrite, progress=not args.quiet,
+                 skip_missing=args.skip_missing)
   return 0

@@ -20,7 +20,9 @@ def register(sub) -> None:
   p.add_argument("--camera", required=True, choices=("kinect", "realsense"))
   _common.add_scene_args(p, "test | test_seen | test_similar | test_novel | seen | ...")
   _common.add_frame_args(p, "score")
-  p.add_argument("--out", default="", help="folder for res.npy and the JSON summaries")
+  p.add_argument("--out", default="",
+                 help="folder for res.npy and the JSON summaries (written as a set, summary.json "
+                 "last: a folder without summary.json is incomplete and is redone)")
   p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
   p.add_argument("--missing-as-empty", action="store_true",
                  help="score missing dump files as empty images instead of failing")
@@ -32,6 +34,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+  import sys
   from pathlib import Path
 
   from graspjax import config as config_lib
@@ -41,7 +44,12 @@ def run(args) -> int:
 
   _common.check_frame_args(args.frames, args.frame_stride)
   if args.out:
+    outputs.check_output_folder(args.out, "--out", {"--dump": args.dump, "--dataset": args.dataset})
     outputs.check_output_file(Path(args.out) / "summary.json", "--out", args.overwrite)
+    left = [p.name for p in report.output_paths(args.out).values() if p.is_file()]
+    if left and "summary.json" not in left:  # an interrupted earlier write
+      print(f"NOTE: --out {args.out} holds an incomplete result ({', '.join(left)} without "
+            "summary.json, which is written last): scoring again", file=sys.stderr)
   cfg = config_lib.apply_overrides(evaluator.EvalConfig(), args.overrides)
   dataset = GraspNetDataset(args.dataset, args.camera)
   scenes = _common.select_scenes(dataset, args.split, args.scenes, args.allow_partial_split)

@@ -35,7 +35,8 @@ def register(sub) -> None:
   p.add_argument("--image-wh", default="384,288",
                  help="network input W,H when no checkpoint gives it (random source)")
   p.add_argument("--seed", type=int, default=0, help="seed of random candidates / tie breaks")
-  p.add_argument("--max-drawn", type=int, default=50, help="grasps drawn by --viz/--glb")
+  p.add_argument("--max-drawn", type=int, default=15,
+                 help="best grasps (after NMS) drawn by --viz/--glb (default 15)")
   p.add_argument("--overwrite", action="store_true",
                  help="replace existing --out/--viz/--glb files (never the inputs)")
   _common.add_set_arg(p, "override a DetectorConfig field, e.g. --set top_n=500 --set fas.n_min=5; frame.K=V a "
@@ -50,7 +51,10 @@ def run(args) -> int:
   from graspjax.data import frames
   from graspjax.io import atomic_save_npy
 
-  inputs = (args.rgb, args.depth, args.intrinsics)
+  if args.max_drawn < 0:
+    raise ValueError(f"--max-drawn: expected a count >= 0 of grasps to draw, got {args.max_drawn}")
+  inputs = (args.rgb, args.depth, args.intrinsics, args.checkpoint)
+  outputs.check_distinct_outputs({"--out": args.out, "--viz": args.viz, "--glb": args.glb})
   for flag in ("out", "viz", "glb"):
     outputs.check_output_file(getattr(args, flag), f"--{flag}", args.overwrite, inputs)
   K, factor = frames.read_intrinsics(args.intrinsics)
@@ -73,7 +77,7 @@ def run(args) -> int:
   if args.viz:
     from graspjax.viz import predictions
 
-    predictions.save_grasp_picture(args.viz, rgb, best, K)
+    predictions.save_grasp_picture(args.viz, rgb, grasps, K, top=args.max_drawn)
     print(f"picture -> {args.viz}")
   if args.glb:
     from graspjax.viz import predictions

@@ -17,7 +17,8 @@ def register(sub) -> None:
     description="Executes the grasps of DUMP/scene_XXXX/<camera>/NNNN.npy on the benchmark's "
     "own scenes in MuJoCo: the objects at their annotated poses on the table, a free-floating "
     "parallel-jaw gripper with the metric's dimensions and force-limited fingers; each grasp "
-    "alone from a fresh scene: approach along its axis, close, lift 0.15 m, hold 1 s. Writes "
+    "alone from a fresh scene: approach along its axis with the hand open (0.1 m), close, lift "
+    "0.15 m, hold 1 s. Writes "
     "OUT/scene_XXXX/<camera>/NNNN.npz (success, reason per dump row) and OUT/summary.json.")
   p.add_argument("--dataset", required=True, help="GraspNet-1Billion-layout root")
   p.add_argument("--dump", required=True, help="dump root holding scene_XXXX/<camera>/NNNN.npy")
@@ -34,7 +35,11 @@ def register(sub) -> None:
                  help="friction coefficient of every contact (0.4 / 0.8 mirror AP0.4 / AP0.8)")
   p.add_argument("--engine", default="local",
                  help="where scenes run: local (here), local:N (N processes), ray[:ADDRESS]")
-  _common.add_set_arg(p, "override a SimConfig field, e.g. --set grip_force=30")
+  p.add_argument("--decomposition-cache", default="",
+                 help="folder of cached convex decompositions (default "
+                 "$GRASPJAX_DECOMPOSITION_CACHE or ~/.cache/graspjax/decompositions)")
+  _common.add_set_arg(p, "override a SimConfig field, e.g. --set grip_force=30, --set "
+                      "approach=grasp_width (the hand comes in at the grasp's width, not open)")
   p.add_argument("--quiet", action="store_true", help="no progress bar")
   p.set_defaults(func=run)
 
@@ -60,7 +65,8 @@ def run(args) -> int:
   scenes = _common.select_scenes(dataset, args.split, args.scenes, args.allow_partial_split)
   frames = scoring.select_frames(dataset, scenes, args.frames, args.frame_stride)
   summary = sim_run.simulate(dataset, args.dump, scenes, frames, cfg, args.top_k, args.out,
-                             progress=not args.quiet, engine=args.engine)
+                             progress=not args.quiet, engine=args.engine,
+                             cache_dir=args.decomposition_cache or None)
   rate = summary["success_rate"]
   print(f"{summary['attempts']} attempt(s), {summary['successes']} succeeded"
         + (f" ({100 * rate:.1f}%)" if rate is not None else "")

@@ -26,7 +26,9 @@ def register(sub) -> None:
                  "identical stages, e.g. one trained model between the main, noise and cross studies")
   p.add_argument("--engine", default="local",
                  help="local (stages one after another, here), local:N (N processes) or "
-                 "ray[:ADDRESS] (a Ray cluster; default address $RAY_ADDRESS or a local instance)")
+                 "ray[:ADDRESS][,KEY=VALUE...] (a Ray cluster; default address $RAY_ADDRESS or a "
+                 "local instance), e.g. ray:auto,accelerator=gpu,accelerator_cpus=8: train and dump "
+                 "stages then each ask for a GPU (docs/studies.md)")
   p.add_argument("--only", action="append", default=[], metavar="TRIAL", help="run only this trial (repeatable)")
   p.add_argument("--dry-run", action="store_true", help="list trials and stages (done or not) and exit")
   p.add_argument("--quiet", action="store_true", help="no progress bars")

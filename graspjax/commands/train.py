@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import os
 
+from graspjax.commands import _common
+
 
 def register(sub) -> None:
   p = sub.add_parser(
@@ -53,6 +55,7 @@ def run(args) -> int:
   elif args.distributed:
     jax.distributed.initialize()
   cfg = config_lib.load_config(args.config, args.set)
+  _common.check_training_data(cfg)
   try:
     result = models.train(cfg, args.workdir, allow_changed=args.allow_changed_config)
   except train.NonFiniteLossError as e:

@@ -7,7 +7,7 @@
 * :func:`network_frame`: the image the network sees: by default the whole frame resized
   to the network size, aspect not kept (the paper's and the release's choice, 1280x720 ->
   384x288); ``mode='crop'`` takes the centred crop of the network's aspect ratio first
-  (sessions 1-4's default, which loses the sides of a 16:9 frame). Either is a change of
+  (graspjax's first default, which loses the sides of a 16:9 frame). Either is a change of
   K, and the training pipeline prepares frames the same way;
 * :func:`search_frame`: the depth FAS searches: the same region of the frame at the
   frame's own resolution, optionally decimated (every ``stride``-th pixel), with its K.

@@ -1,6 +1,6 @@
 """GraspNet-1Billion reader (numpy, host side), matching graspnetAPI's file layout.
 
-Layout (see GRASPNET.md)::
+Layout (see docs/graspnet.md)::
 
   ROOT/scenes/scene_XXXX/object_id_list.txt
   ROOT/scenes/scene_XXXX/<camera>/{rgb,depth,label}/NNNN.png, meta/NNNN.mat,
@@ -30,13 +30,17 @@ Decisions:
   ``object_id_list.txt`` (graspnetAPI uses the annotation XML order; both orders are
   the same in the real data).
 * Every missing or malformed file raises :class:`DatasetError` naming the path and what
-  was expected.
+  was expected. Files that load but lie are refused too: ``camera_poses.npy`` must hold a
+  pose for every frame of the scene (:meth:`GraspNetDataset.num_frames`), and a grasp
+  label's ``points`` and ``scores`` (and the ``offsets`` a reader keeps,
+  :func:`check_finite`) must be finite.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import re
 import xml.etree.ElementTree as ET
 import zipfile
@@ -146,6 +150,26 @@ class LazyNpz:
       return z[name]
 
 
+def check_finite(values, path, field: str, what: str = "") -> None:
+  """Raise :class:`DatasetError` naming ``path`` and ``field`` when ``values`` holds NaN/inf.
+
+  Args:
+    values: any float array (a memory map is read in full).
+    path: the file the values come from (named in the message).
+    field: the array's name in that file (``points``, ``scores``, ``offsets``, ...).
+    what: optional words on which part was checked (e.g. ``"of the kept grasps"``).
+  """
+  arr = np.asarray(values)
+  if arr.dtype.kind != "f":
+    return
+  bad = ~np.isfinite(arr)
+  if bad.any():
+    first = tuple(int(i) for i in np.argwhere(bad)[0])
+    raise DatasetError(f"{path}: field {field!r} holds {int(bad.sum())} NaN/inf value(s)"
+                       f"{' ' + what if what else ''} (first at index {first}); expected finite "
+                       "numbers: the file is damaged, restore or regenerate it")
+
+
 def _check_shape(where, name, m: _Member, ndim, tail=None, kind="f"):
   if len(m.shape) != ndim or (tail is not None and tuple(m.shape[-len(tail):]) != tuple(tail)):
     want = "(" + ", ".join(["N"] * (ndim - len(tail or ())) + [str(t) for t in tail or ()]) + ")"
@@ -197,6 +221,8 @@ class GraspLabel:
       arr = self._npz.load(name)
       if name != "collision" and arr.dtype != np.float32:
         arr = arr.astype(np.float32)
+      if name in ("points", "scores"):  # read whole by every user; offsets: see check_finite
+        check_finite(arr, self.path, name)
       self._cache[name] = arr
     return self._cache[name]
 
@@ -399,6 +425,22 @@ class GraspNetDataset:
       )
     return [s for s in ids if s in present]
 
+  def num_frames(self, scene: int) -> int:
+    """How many frames the scene claims: 1 + the largest frame id among its ``rgb/``,
+    ``depth/``, ``label/`` and ``meta/`` files and ``annotations/`` (0 when none). A
+    frame of lower id whose files are missing still counts (it is missing, not absent)."""
+    top = -1
+    for kind in ("rgb", "depth", "label", "meta", "annotations"):
+      d = self.camera_dir(scene) / kind
+      if not d.is_dir():
+        continue
+      with os.scandir(d) as it:
+        for entry in it:
+          stem, _, _ = entry.name.partition(".")
+          if len(stem) == 4 and stem.isdigit():
+            top = max(top, int(stem))
+    return top + 1
+
   def frame_ids(self, scene: int) -> list[int]:
     """Frames of a scene: those with an ``rgb/NNNN.png`` (sorted)."""
     d = self.camera_dir(scene) / "rgb"
@@ -541,9 +583,20 @@ class GraspNetDataset:
       np.float32)
 
   def camera_poses(self, scene: int) -> np.ndarray:
-    """``camera_poses.npy``: camera of frame i in frame-0 camera coords, float32 ``(F, 4, 4)``."""
-    return _load_npy(self.camera_dir(scene) / "camera_poses.npy", (4, 4), 3,
-                     "(256, 4, 4) camera poses").astype(np.float32)
+    """``camera_poses.npy``: camera of frame i in frame-0 camera coords, float32 ``(F, 4, 4)``.
+
+    Raises :class:`DatasetError` naming the file, the frames it should cover and the poses
+    it holds when ``F`` is smaller than :meth:`num_frames` (a pose for every frame; more
+    poses than frame files is a scene of which only some frames were copied).
+    """
+    path = self.camera_dir(scene) / "camera_poses.npy"
+    poses = _load_npy(path, (4, 4), 3, "(256, 4, 4) camera poses").astype(np.float32)
+    frames = self.num_frames(scene)
+    if poses.shape[0] < frames:
+      raise DatasetError(f"{path}: holds {poses.shape[0]} camera poses, expected {frames} (one per "
+                         f"frame: the scene's frame files go up to {frames - 1:04d}); the file "
+                         "does not belong to this scene or is truncated")
+    return poses
 
   def cam0_wrt_table(self, scene: int) -> np.ndarray:
     """``cam0_wrt_table.npy``: frame-0 camera in the table frame, float32 ``(4, 4)``."""
@@ -638,6 +691,7 @@ class GraspNetDataset:
         keep &= ~np.asarray(lab.collision)
       p_idx, v_idx = np.nonzero(keep)[:2]
       off = np.asarray(lab.offsets)[keep]
+      check_finite(off, lab.path, "offsets", "at the kept grasps")
       rows.append(_label_rows(lab.points[p_idx], v_idx, off, mu[keep], pose, int(obj),
                               lab.shape[1]))
     arr = np.concatenate(rows) if rows else np.zeros((0, 17), np.float32)

@@ -3,10 +3,13 @@
 Stages (``grain.MapDataset``):
 
 1. :class:`FrameRecords`, a random-access source of ``(scene, frame)`` pairs of one
-   camera and split (``len`` = scenes x frames);
+   camera and split (``len`` = scenes x frames), of the dataset on disk or, when
+   ``PipelineConfig.store`` names one, of a frame store (:mod:`graspjax.data.store`:
+   frames decoded once; a store of other settings is refused, :func:`check_store`);
 2. per-process sharding (``ds[process_index::process_count]``), then for training a
    seeded shuffle (re-shuffled every epoch) and infinite repeat;
-3. :class:`LoadFrame`, a ``grain.RandomMapTransform``: decodes RGB + depth, picks a random
+3. :class:`LoadFrame`, a ``grain.RandomMapTransform``: decodes RGB + depth (or reads them
+   from the store, the same arrays), picks a random
    crop (``PipelineConfig.frame``: of the frame's own aspect ratio by default, so that at
    scale 1 the network sees the whole frame as at inference; of the network's aspect ratio
    with ``frame='crop'``), resizes it to ``PipelineConfig.image_wh`` and
@@ -14,14 +17,23 @@ Stages (``grain.MapDataset``):
    are rasterised exactly for the augmented image; colour jitter; attaches the scene's
    grasp table (padded to ``max_grasps``) or, with ``labels='host'``, the rasterised AVH.
    Grain derives its rng from the pipeline seed and the record's position, so the same
-   seed gives the same batches;
-4. batching (``drop_remainder``), optional ``mp_prefetch`` worker processes;
+   seed gives the same batches (from PNGs or from a store of the frames' own size).
+   With ``augment='device'`` the crop box and jitter factors are drawn the same way, K
+   and the depth follow the crop on the host, and the pixels are left to the train step
+   (:func:`graspjax.data.augment.apply`);
+4. batching (``drop_remainder``), ``mp_prefetch`` worker processes (default: one per
+   core of the host, :func:`resolve_num_workers`);
 5. :class:`DeviceIterator` puts every batch on the mesh with
    ``jax.make_array_from_process_local_data`` and a ``NamedSharding`` over ``'data'``.
 
 Batch contract (what the train step reads; keep it):
 
 * ``rgb`` uint8 ``(B, H, W, 3)``; ``depth`` float32 ``(B, H, W)`` metres, 0 invalid;
+  with ``augment='device'``, ``rgb`` is the whole frame, uint8 ``(B, Hs, Ws, 3)`` at the
+  store's (or the frame's) size, with ``crop`` int32 ``(B, 4)`` ``(x0, y0, w, h)`` in its
+  pixels and ``jitter`` float32 ``(B, 3)`` (brightness, contrast, saturation factors):
+  the train step calls ``graspjax.data.augment.apply(batch, image_wh)`` first, which
+  makes ``rgb`` ``(B, H, W, 3)`` (``depth`` and ``K`` are the augmented view's already);
 * ``K`` float32 ``(B, 3, 3)`` of the network image; ``camera_pose`` float32 ``(B, 4, 4)``
   (the frame's camera in frame-0 camera coordinates);
 * ``scene``, ``frame`` int32 ``(B,)``; ``valid`` bool ``(B,)`` (False for eval padding);
@@ -46,13 +58,17 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
+import os
 from pathlib import Path
 from typing import Literal, NamedTuple
 
 import grain
 import numpy as np
 
+from graspjax import outputs
 from graspjax.avn.labels import LabelConfig, rasterize_avh_numpy
+from graspjax.data import augment
+from graspjax.data import store as frame_store
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,7 +86,7 @@ class PipelineConfig:
     frame: how frames become network images, as at inference
       (:func:`graspjax.data.frames.network_frame`): ``'resize'`` (default; the paper's
       choice) resizes the whole frame to ``image_wh``, aspect not kept, and training crops
-      keep the frame's aspect ratio; ``'crop'`` (sessions 1-4) takes crops of the network's
+      keep the frame's aspect ratio; ``'crop'`` (the first default) takes crops of the network's
       aspect ratio, so the sides of a 16:9 frame are never seen at inference. A saved
       config without this field predates it and loads as ``'crop'``.
     crop_scale: ``(min, max)`` of the crop's height as a fraction of the largest crop of
@@ -91,8 +107,18 @@ class PipelineConfig:
       :func:`resolve_max_orientations`, is at most a quarter of ``max_grasps``: large
       tables such as GraspNet's 10 objects x 3,500 points x ~50 rows, not tiny ones).
     seed: pipeline seed (shuffle and per-record augmentation).
-    num_workers: grain ``mp_prefetch`` worker processes (0: in the main process).
+    num_workers: grain ``mp_prefetch`` worker processes (0: in the main process; None,
+      the default: one per core this process may use, :func:`resolve_num_workers`).
+      Grain slices the records over the workers, so the batch order depends on the
+      count: pin it for runs that must repeat on other hosts (or resume there).
     read_threads: grain read threads per process.
+    store: a frame store folder (``graspjax store build``; '' reads the PNGs). It must be
+      of this config's dataset, camera, split and frames, with frames large enough for
+      its crops (:func:`check_store`); evaluation on another split reads that split's
+      PNGs. The grasp tables still come from ``tables`` / the dataset.
+    augment: ``'host'`` (crop, resize, jitter in the pipeline: the batch contract above)
+      or ``'device'`` (the pipeline draws the crop and jitter and makes K and depth; the
+      train step makes the pixels with :func:`graspjax.data.augment.apply`).
   """
 
   dataset: str = ""
@@ -109,14 +135,18 @@ class PipelineConfig:
   max_grasps: int = 0
   orientation_set: Literal["auto", "on", "off"] = "auto"
   seed: int = 0
-  num_workers: int = 0
+  num_workers: int | None = None
   read_threads: int = 2
+  store: str = ""
+  augment: Literal["host", "device"] = "host"
 
   __legacy_defaults__ = {"frame": "crop"}  # saved before the field existed: centre crops
 
   def __post_init__(self):
     if self.frame not in ("resize", "crop"):
       raise ValueError(f"PipelineConfig.frame: expected 'resize' or 'crop', got {self.frame!r}")
+    if self.augment not in ("host", "device"):
+      raise ValueError(f"PipelineConfig.augment: expected 'host' or 'device', got {self.augment!r}")
 
 
 # --------------------------------------------------------------------------- source
@@ -162,8 +192,14 @@ def colour_jitter(rgb: np.ndarray, rng: np.random.Generator, amount: float) -> n
   """Brightness, contrast and saturation jitter of a uint8 image (factors in [1-a, 1+a])."""
   if amount <= 0:
     return rgb
+  return apply_colour_jitter(rgb, augment.jitter_factors(rng, amount))
+
+
+def apply_colour_jitter(rgb: np.ndarray, factors) -> np.ndarray:
+  """:func:`colour_jitter` with given factors ``(b, c, s)``: uint8 ``(H, W, 3)`` -> uint8
+  (the host twin of :func:`graspjax.data.augment.colour_jitter`)."""
   img = rgb.astype(np.float32)
-  b, c, s = rng.uniform(1 - amount, 1 + amount, 3)
+  b, c, s = (np.float64(x) for x in factors)
   img = img * b
   mean = img.mean()
   img = (img - mean) * c + mean
@@ -191,12 +227,15 @@ class LoadFrame(grain.transforms.RandomMap):
     max_orientations: static orientation-set size of the tables (see
       :func:`resolve_max_orientations`); 0 ships tables without one (per-row
       rasteriser path); None keeps each table's own set (padded to a power of two).
+    frame_store: the frame store folder to read frames from (None: the PNGs).
   """
 
   def __init__(self, config: PipelineConfig, label_config: LabelConfig, max_grasps: int,
                train: bool, table_cache: int = 8, store_slots: dict | None = None,
-               max_orientations: int | None = None):
+               max_orientations: int | None = None, frame_store: str | None = None):
     self.config = config
+    self.frame_store = frame_store
+    self._frames = None
     self.label_config = label_config
     self.max_grasps = max_grasps
     self.max_orientations = max_orientations
@@ -209,7 +248,7 @@ class LoadFrame(grain.transforms.RandomMap):
 
   def __getstate__(self):
     state = dict(self.__dict__)
-    state.update(_dataset=None, _tables=collections.OrderedDict(), _scene_meta={})
+    state.update(_dataset=None, _tables=collections.OrderedDict(), _scene_meta={}, _frames=None)
     return state
 
   @property
@@ -238,33 +277,47 @@ class LoadFrame(grain.transforms.RandomMap):
       self._scene_meta[scene] = (self.dataset.camK(scene), self.dataset.camera_poses(scene))
     return self._scene_meta[scene]
 
+  def _source_frame(self, scene: int, frame: int):
+    """``(rgb uint8 (H, W, 3), depth (H, W), depth factor or None, K (3, 3), camera pose
+    (4, 4))`` of a frame: from the frame store (depth uint16 as stored, with its factor) or
+    decoded from the PNGs (depth float32 metres, factor None)."""
+    if self.frame_store:
+      if self._frames is None:
+        self._frames = frame_store.FrameStore(self.frame_store)
+      rec = self._frames.frame(scene, frame)
+      return rec["rgb"], rec["depth"], np.float32(rec["depth_factor"]), rec["K"], rec["camera_pose"]
+    K, poses = self._meta(scene)
+    if frame >= len(poses):
+      raise IndexError(f"{self.dataset.camera_dir(scene) / 'camera_poses.npy'}: no pose for "
+                       f"frame {frame}")
+    return self.dataset.rgb(scene, frame), self.dataset.depth(scene, frame), None, K, poses[frame]
+
   def random_map(self, record: dict, rng: np.random.Generator) -> dict:
     import cv2
 
-    from graspjax import geometry as geo
-
     scene, frame = int(record["scene"]), int(record["frame"])
-    rgb = self.dataset.rgb(scene, frame)
-    depth = self.dataset.depth(scene, frame)
-    K, poses = self._meta(scene)
-    if frame >= len(poses):
-      raise IndexError(f"{self.dataset.camera_dir(scene) / 'camera_poses.npy'}: no pose for frame {frame}")
+    rgb, depth, factor, K, pose = self._source_frame(scene, frame)
     out_w, out_h = self.config.image_wh
     src_h, src_w = rgb.shape[:2]
     aspect_wh = (src_w, src_h) if self.config.frame == "resize" else (out_w, out_h)
     box = crop_box(rng if self.train else None, (src_w, src_h), aspect_wh,
                    self.config.crop_scale if self.train else (1.0, 1.0))
     x0, y0, w, h = box
-    rgb = cv2.resize(rgb[y0:y0 + h, x0:x0 + w], (out_w, out_h), interpolation=cv2.INTER_LINEAR)
     # nearest: never blend depths across an edge into points that exist nowhere
     depth = cv2.resize(depth[y0:y0 + h, x0:x0 + w], (out_w, out_h), interpolation=cv2.INTER_NEAREST)
-    with _cpu_context():
-      k_net = np.asarray(geo.crop_resize_intrinsics(K, box, (out_w, out_h)), np.float32)
-    if self.train:
-      rgb = colour_jitter(rgb, rng, self.config.colour_jitter)
-    out = {"rgb": np.ascontiguousarray(rgb, np.uint8), "depth": depth.astype(np.float32), "K": k_net,
-           "camera_pose": poses[frame].astype(np.float32), "scene": np.int32(scene),
-           "frame": np.int32(frame), "valid": np.bool_(record["valid"])}
+    depth = depth.astype(np.float32) if factor is None else depth.astype(np.float32) / factor
+    k_net = augment.crop_resize_intrinsics_numpy(K, box, (out_w, out_h))
+    jitter = augment.jitter_factors(rng if self.train else None, self.config.colour_jitter)
+    out = {"depth": depth, "K": k_net, "camera_pose": np.asarray(pose, np.float32),
+           "scene": np.int32(scene), "frame": np.int32(frame), "valid": np.bool_(record["valid"])}
+    if self.config.augment == "device":  # the train step crops, resizes and jitters
+      out.update(rgb=np.ascontiguousarray(rgb, np.uint8), crop=np.asarray(box, np.int32),
+                 jitter=jitter.astype(np.float32))
+    else:
+      rgb = cv2.resize(rgb[y0:y0 + h, x0:x0 + w], (out_w, out_h), interpolation=cv2.INTER_LINEAR)
+      if self.train and self.config.colour_jitter > 0:
+        rgb = apply_colour_jitter(rgb, jitter)
+      out["rgb"] = np.ascontiguousarray(rgb, np.uint8)
     if self.config.labels == "store":
       if scene not in self.store_slots:
         raise KeyError(f"scene {scene} has no slot in the table store ({sorted(self.store_slots)})")
@@ -283,9 +336,15 @@ class LoadFrame(grain.transforms.RandomMap):
 # ------------------------------------------------------------------------ iterators
 
 
-def _scenes_and_frames(config: PipelineConfig, split: str):
+def _scenes_and_frames(config: PipelineConfig, split: str, store_settings: dict | None = None):
+  """``(scenes, [(scene, frame), ...])`` of ``split``: from the dataset on disk, or from a
+  frame store's ``store.json`` (``store_settings``, already checked by :func:`check_store`)."""
   from graspjax.data.graspnet import GraspNetDataset
 
+  if store_settings is not None:  # the order the PNG path gives: scenes of the split, frames
+    shards = store_settings["shards"]
+    pairs = [(int(sh["scene"]), int(f)) for sh in shards for f in (config.frames or sh["frames"])]
+    return [int(sh["scene"]) for sh in shards], pairs
   ds = GraspNetDataset(config.dataset, config.camera)
   scenes = ds.available_scene_ids() if split == "all" else ds.scene_ids(split, missing="skip")
   pairs = []
@@ -295,6 +354,62 @@ def _scenes_and_frames(config: PipelineConfig, split: str):
   if not pairs:
     raise ValueError(f"{config.dataset}: split {split!r} ({config.camera}) has no frames")
   return scenes, pairs
+
+
+def check_store(config: PipelineConfig, settings: dict, train: bool = True) -> None:
+  """Refuse a frame store of other settings than ``config`` asks, in one line naming the
+  field, the store's value and the config's.
+
+  Checked: camera, split, the dataset's digest (:func:`graspjax.outputs.dataset_digest`
+  of ``config.dataset``, when it has one), frames (the store must hold every frame the
+  config asks for: all of them when ``config.frames`` is empty) and image size: a store
+  whose frames were reduced at build must still give the smallest training crop
+  (``crop_scale[0]``) at least ``image_wh`` pixels.
+
+  Args:
+    config: the pipeline settings; settings: the store's ``store.json``
+      (:func:`graspjax.data.store.read_settings`); train: whether training crops apply.
+
+  Raises: :class:`graspjax.data.store.StoreError`.
+  """
+  where = f"frame store {config.store}"
+  hint = ("build a store for these settings (`graspjax store build`) or leave "
+          "PipelineConfig.store empty")
+  refuse = frame_store.StoreError
+  for field in ("camera", "split"):
+    if settings.get(field) != getattr(config, field):
+      raise refuse(f"{where}: {field} is {settings.get(field)!r} but PipelineConfig.{field} is "
+                   f"{getattr(config, field)!r}; {hint}")
+  digest = outputs.dataset_digest(config.dataset) if config.dataset else None
+  if digest is not None and settings.get("dataset_digest") != digest:
+    raise refuse(f"{where}: built from a dataset of digest {settings.get('dataset_digest')!r} but "
+                 f"PipelineConfig.dataset {config.dataset} has digest {digest!r} (another or a "
+                 f"changed dataset); {hint}")
+  held = [int(f) for f in settings.get("frames", [])]
+  if held and not config.frames:
+    raise refuse(f"{where}: holds frames {_few(held)} of each scene but PipelineConfig.frames is "
+                 f"() (every frame); {hint}")
+  missing = sorted(set(config.frames) - set(held)) if held else []
+  if missing:
+    raise refuse(f"{where}: holds frames {_few(held)} but PipelineConfig.frames asks also for "
+                 f"{_few(missing)}; {hint}")
+  stored, source = tuple(settings.get("stored_wh") or ()), tuple(settings.get("source_wh") or ())
+  if stored and stored != source:  # reduced at build: the smallest crop must still fill the network
+    out_w, out_h = config.image_wh
+    aspect = stored if config.frame == "resize" else (out_w, out_h)
+    s = config.crop_scale[0] if train else 1.0
+    _, _, w, h = crop_box(None, stored, aspect, (s, s))
+    if w < out_w or h < out_h:
+      raise refuse(f"{where}: its frames were stored at {stored[0]}x{stored[1]} (frame_wh), so a "
+                   f"crop of scale {s:g} has {w}x{h} pixels, fewer than PipelineConfig.image_wh "
+                   f"{out_w}x{out_h}; rebuild it with a larger --frame-wh")
+
+
+def _few(values) -> str:
+  values = list(values)
+  if len(values) <= 6:
+    return str(values)
+  return f"[{values[0]}, {values[1]}, ..., {values[-1]}] ({len(values)})"
 
 
 class TableStats(NamedTuple):
@@ -422,6 +537,17 @@ def _worker_init(worker_index: int, worker_count: int) -> None:
   jax.config.update("jax_platforms", "cpu")
 
 
+def resolve_num_workers(config: PipelineConfig) -> int:
+  """``config.num_workers``, or when None the number of cores this process may run on
+  (its CPU affinity; ``os.cpu_count()`` where that is unknown)."""
+  if config.num_workers is not None:
+    return int(config.num_workers)
+  try:
+    return len(os.sched_getaffinity(0))
+  except (AttributeError, OSError):
+    return os.cpu_count() or 1
+
+
 def _build(config: PipelineConfig, label_config: LabelConfig, split: str, train: bool, mesh,
            process_index: int | None, process_count: int | None):
   import jax
@@ -434,7 +560,14 @@ def _build(config: PipelineConfig, label_config: LabelConfig, split: str, train:
     raise ValueError(f"PipelineConfig.batch_size {config.batch_size} is not divisible by the "
                      f"{pc} JAX processes")
   local_batch = config.batch_size // pc
-  scenes, pairs = _scenes_and_frames(config, split)
+  store_settings = None
+  if config.store:
+    store_settings = frame_store.read_settings(config.store)
+    if train or split == store_settings.get("split"):  # eval on another split reads its PNGs
+      check_store(dataclasses.replace(config, split=split), store_settings, train)
+    else:
+      store_settings = None
+  scenes, pairs = _scenes_and_frames(config, split, store_settings)
   stats = _table_stats(config, scenes)  # each table's small fields, read once
   check_label_friction(config, label_config, stats, train)
   max_grasps = resolve_max_grasps(config, scenes, stats)
@@ -450,11 +583,14 @@ def _build(config: PipelineConfig, label_config: LabelConfig, split: str, train:
     ds = ds.shuffle(seed=config.seed).repeat(None)
   slots = {int(s): i for i, s in enumerate(sorted(scenes))}
   ds = ds.random_map(LoadFrame(config, label_config, max_grasps, train, store_slots=slots,
-                               max_orientations=max_orientations), seed=config.seed)
+                               max_orientations=max_orientations,
+                               frame_store=config.store if store_settings else None),
+                     seed=config.seed)
   it = ds.to_iter_dataset(grain.ReadOptions(num_threads=config.read_threads, prefetch_buffer_size=2 * local_batch))
   it = it.batch(local_batch, drop_remainder=True)
-  if config.num_workers > 0:
-    it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=config.num_workers),
+  num_workers = resolve_num_workers(config)
+  if num_workers > 0:
+    it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=num_workers),
                         worker_init_fn=_worker_init)
   return DeviceIterator(iter(it), mesh)
 

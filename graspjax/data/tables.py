@@ -89,6 +89,15 @@ def _check(arr, shape_tail, name, where):
   return arr
 
 
+def _check_finite(values, name: str, where: str, what: str = "") -> None:
+  """Refuse NaN/inf in a label field (a damaged label file), naming the field and where."""
+  arr = np.asarray(values)
+  if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+    bad = int((~np.isfinite(arr)).sum())
+    raise TableError(f"{where}: field {name!r} holds {bad} NaN/inf value(s){what}; expected finite "
+                     "numbers (the grasp label file is damaged: restore or regenerate it)")
+
+
 def object_rows(points, offsets, scores, collision, scene_collision, config: TableConfig,
                 where: str = "grasp label") -> dict:
   """Positive grasps of one object: the rows of its part of a table.
@@ -104,6 +113,9 @@ def object_rows(points, offsets, scores, collision, scene_collision, config: Tab
 
   Returns: dict of numpy arrays ``point`` (int64 local point index), ``view``, ``angle``,
   ``friction``, ``width``, ``depth``, one entry per kept row.
+
+  Raises: :class:`TableError` naming ``where`` and the field for a shape mismatch or a
+  NaN/inf in ``points``, ``scores`` or the ``offsets`` of a kept grasp.
   """
   points = np.asarray(points)
   if points.ndim != 2 or points.shape[1] != 3:
@@ -119,6 +131,8 @@ def object_rows(points, offsets, scores, collision, scene_collision, config: Tab
   if scene_collision.shape != scores.shape:
     raise TableError(f"{where}: scene collision label has shape {scene_collision.shape}, expected {scores.shape}")
   scores = scores.astype(np.float32)
+  _check_finite(points, "points", where)
+  _check_finite(scores, "scores", where)
   ok = (scores > 0) & (scores <= np.float32(config.friction_threshold)) & ~scene_collision
   if config.self_collision and collision is not None:
     collision = np.asarray(collision, bool)
@@ -134,13 +148,14 @@ def object_rows(points, offsets, scores, collision, scene_collision, config: Tab
   else:
     p, v, a, d = np.nonzero(ok)
   off = offsets[p, v, a, d]
+  _check_finite(off, "offsets", where, " at the kept grasps")
   return dict(point=p.astype(np.int64), view=v.astype(np.int64), angle=a.astype(np.int64),
               friction=scores[p, v, a, d], width=off[:, 2].astype(np.float32),
               depth=off[:, 1].astype(np.float32), angle_value=off[:, 0].astype(np.float32))
 
 
 def build_table_arrays(object_ids, poses, labels, scene_collisions, config: TableConfig,
-                       where: str = "scene") -> dict:
+                       where: str = "scene", label_files=None) -> dict:
   """Assemble a scene's table (the on-disk dict, see the module docstring).
 
   Args:
@@ -149,6 +164,8 @@ def build_table_arrays(object_ids, poses, labels, scene_collisions, config: Tabl
     labels: list of O tuples ``(points, offsets, scores, collision_or_None)``.
     scene_collisions: list of O bool arrays ``(Np, 300, A, D)``.
     config: :class:`TableConfig`.
+    where: names the scene in error messages.
+    label_files: optional O paths, the grasp label file of each object (named in errors).
   """
   object_ids = np.asarray(object_ids)
   poses = np.asarray(poses, np.float32)
@@ -160,8 +177,9 @@ def build_table_arrays(object_ids, poses, labels, scene_collisions, config: Tabl
   rows, model_points, starts = [], [], [0]
   angle_values = None
   for o, ((pts, offsets, scores, collision), scol) in enumerate(zip(labels, scene_collisions)):
+    source = f" ({label_files[o]})" if label_files is not None and label_files[o] else ""
     r = object_rows(pts, offsets, scores, collision, scol, config,
-                    where=f"{where}: object {int(object_ids[o])} (slot {o})")
+                    where=f"{where}: object {int(object_ids[o])} (slot {o}){source}")
     r["point"] = r["point"] + starts[-1]
     rows.append(r)
     model_points.append(np.asarray(pts, np.float32))
@@ -362,15 +380,17 @@ def build_scene_table(dataset, scene: int, config: TableConfig = TableConfig()) 
   collisions = dataset.collision_labels(scene)
   if isinstance(collisions, dict):
     collisions = [collisions[f"arr_{i}"] for i in range(len(collisions))]
-  labels = []
+  labels, files = [], []
   for obj in ids:
     lab = dataset.grasp_label(int(obj))
+    files.append(str(getattr(lab, "path", "") or ""))
     if isinstance(lab, dict):
       labels.append((lab["points"], lab["offsets"], lab["scores"], lab.get("collision")))
     else:
       labels.append(tuple(lab) + (None,) * (4 - len(lab)))
   return build_table_arrays(ids, poses, labels, list(collisions), config,
-                            where=f"scene {scene:04d} ({getattr(dataset, 'camera', '?')})")
+                            where=f"scene {scene:04d} ({getattr(dataset, 'camera', '?')})",
+                            label_files=files)
 
 
 def open_dataset(root, camera: str):

@@ -1,7 +1,7 @@
 """The GraspNet AP metric (graspnetAPI's ``GraspNetEval``), vectorised over grasps and images.
 
 Follows ``graspnetAPI/graspnet_eval.py`` + ``utils/eval_utils.py`` step by step
-(../shared/GRASPNET.md, "The metric, step by step"), per image:
+(docs/metric.md, "The metric, step by step"), per image:
 
 1. clip width to ``[0, max_width]``;
 2. grasp NMS (:func:`graspjax.grasps.nms`, the official rule);
@@ -10,7 +10,8 @@ Follows ``graspnetAPI/graspnet_eval.py`` + ``utils/eval_utils.py`` step by step
    moved by the frame's annotated pose);
 4. keep each object's 10 best, then those at or above the 50th best score overall;
 5. collision / emptiness (:mod:`graspjax.evaluation.collision`) against all model points
-   plus the table slab, cropped per object to its bounding box +- 5 cm;
+   plus the table slab, cropped per object to its bounding box +- 5 cm (float64, as the
+   toolkit: see :func:`batched_collision`);
 6. force closure on the object's SDF (:mod:`graspjax.evaluation.force_closure`, float64,
    contacts once for all mu);
 7. P@k for k = 1..50 and mu in 0.2..1.2 over the kept grasps sorted by score.
@@ -106,6 +107,14 @@ def table_points(grid_size: float = 0.008) -> np.ndarray:
 
 def _transform(points, T):
   return points @ T[:3, :3].T + T[:3, 3]
+
+
+def _toolkit_transform(points, T):
+  """graspnetAPI's ``transform_points``: ``(T @ [p; 1])[:3]`` as one ``(4, 4) @ (4, N)``
+  product (its rounding; ``T`` keeps its dtype, the points theirs). Returns ``(N, 3)``."""
+  points = np.asarray(points)
+  homog = np.concatenate([points, np.ones((len(points), 1), points.dtype)], axis=-1)
+  return np.matmul(T, homog.T).T[:, :3]
 
 
 def read_ply_points(path) -> np.ndarray:
@@ -206,6 +215,37 @@ class SceneResult:
   images: list  # F x ImageGrasps (score-sorted)
   object_ids: np.ndarray  # (O,)
   bad_rows: dict  # frame -> number of rows dropped (NaN / improper rotation)
+  suspect_rows: dict = dataclasses.field(default_factory=dict)  # reason -> rows (suspect_rows())
+
+
+GRIPPER_RANGE = {"max_width": 0.10, "max_translation": 5.0}
+"""What a grasp of the metric's gripper can hold: widths in (0, 0.10] m (the official
+evaluator clips wider ones), heights and depths >= 0, translations within a few metres of
+the camera (a dump in millimetres has ``|t|`` in the hundreds)."""
+
+
+SUSPECT_REASONS = (f"width > {GRIPPER_RANGE['max_width']:.2f} m", "width <= 0", "height < 0",
+                   "depth < 0",
+                   f"|translation| > {GRIPPER_RANGE['max_translation']:g} m (millimetres?)")
+"""The reasons :func:`suspect_rows` counts, in the order it reports them."""
+
+
+def suspect_rows(arr: np.ndarray, tol: float = 1e-6) -> dict:
+  """Rows of an ``(N, 17)`` grasp array outside the gripper's range or in the wrong unit.
+
+  Returns ``{reason: count}`` for the reasons that occur (a row may count under several):
+  ``"width > 0.10 m"``, ``"width <= 0"``, ``"height < 0"``, ``"depth < 0"``,
+  ``"|translation| > 5 m (millimetres?)"``; widths are compared with ``tol`` slack
+  (float32 rounding of 0.10). The metric scores such rows anyway, as graspnetAPI does.
+  """
+  arr = np.asarray(arr, np.float64).reshape(-1, 17)
+  if not len(arr):
+    return {}
+  width, height, depth = arr[:, 1], arr[:, 2], arr[:, 3]
+  far = np.linalg.norm(arr[:, 13:16], axis=1) > GRIPPER_RANGE["max_translation"]
+  counts = [int((width > GRIPPER_RANGE["max_width"] + tol).sum()), int((width <= 0).sum()),
+            int((height < 0).sum()), int((depth < 0).sum()), int(far.sum())]
+  return {k: v for k, v in zip(SUSPECT_REASONS, counts) if v}
 
 
 def _bad_rows(arr: np.ndarray, tol: float = 1e-3) -> np.ndarray:
@@ -373,22 +413,33 @@ def _jit_batched_collision(empty_thresh: int):
 def batched_collision(points, point_mask, grasps, cfg: EvalConfig):
   """Collision / empty of padded grasp groups, each against its own point set.
 
-  Args: ``points (G, P, 3)``, ``point_mask (G, P)`` bool, ``grasps (G, N, 17)``.
-  Returns two bool ``(G, N)`` arrays. One vmapped call per chunk of groups.
+  Args: ``points (G, P, 3)`` (m), ``point_mask (G, P)`` bool, ``grasps (G, N, 17)``
+  (float32 rows). Returns two bool ``(G, N)`` arrays. One vmapped call per chunk of groups.
+
+  Float64 collision arithmetic: graspnetAPI moves its float64 scene points into each
+  gripper frame in float64, and a point within float32 rounding (tens of nm at half a
+  metre) of a finger face or of the grasp space's boundary is decided by those bits
+  (tests/test_evaluation_precision.py).
   """
+  import jax  # noqa: PLC0415
+
   fn = _jit_batched_collision(cfg.empty_thresh)
   g_count, n, _ = grasps.shape
   p = points.shape[1]
+  # float64 like graspnetAPI (see the docstring); the float32 grasp values are kept exactly
+  points = np.asarray(points, np.float64)
+  grasps = np.asarray(grasps, np.float32).astype(np.float64)
   per_call = padded_size((1 << 22) // (n * p))
   coll, empty = np.zeros((g_count, n), bool), np.zeros((g_count, n), bool)
-  for s in range(0, g_count, per_call):
-    sl = slice(s, s + per_call)
-    k = len(points[sl])
-    size = min(padded_size(k), per_call)
-    pad = lambda a: np.concatenate([a, np.zeros((size - k,) + a.shape[1:], a.dtype)])  # noqa: E731
-    c, e = fn(pad(points[sl]), pad(point_mask[sl]), pad(grasps[sl]))
-    coll[sl] = np.asarray(c)[:k]
-    empty[sl] = np.asarray(e)[:k]
+  with jax.enable_x64(True):
+    for s in range(0, g_count, per_call):
+      sl = slice(s, s + per_call)
+      k = len(points[sl])
+      size = min(padded_size(k), per_call)
+      pad = lambda a: np.concatenate([a, np.zeros((size - k,) + a.shape[1:], a.dtype)])  # noqa: E731
+      c, e = fn(pad(points[sl]), pad(point_mask[sl]), pad(grasps[sl]))
+      coll[sl] = np.asarray(c)[:k]
+      empty[sl] = np.asarray(e)[:k]
   return coll, empty
 
 
@@ -412,12 +463,14 @@ def _table_near_objects(models, table, align, pose0, cfg):
 
 def read_scene_grasps(dataset, dump, scene: int, frames: Sequence[int], models: SceneModels,
                       cfg: EvalConfig, missing_as_empty: bool = False,
-                      grasps_by_frame: dict | None = None):
+                      grasps_by_frame: dict | None = None, suspect: dict | None = None):
   """Step 1 for every frame: read the grasps (dropping bad rows), clip widths, read poses.
 
   Returns ``(grasps, poses, bad_rows)``: per frame the clipped float32 ``(N, 17)`` grasps
   and the ``(O, 4, 4)`` model -> camera poses (models order), and ``{frame: rows
-  dropped}``. Raises :class:`EvaluationError` when a frame's objects differ from frame 0's.
+  dropped}``. ``suspect``, when given, is filled with the :func:`suspect_rows` counts of
+  the grasps as read (before clipping), summed over the frames. Raises
+  :class:`EvaluationError` when a frame's objects differ from frame 0's.
   """
   grasps, poses, bad_rows = [], [], {}
   for f in frames:
@@ -427,6 +480,9 @@ def read_scene_grasps(dataset, dump, scene: int, frames: Sequence[int], models: 
       arr, nbad = read_image_grasps(dump, scene, dataset.camera, f, missing_as_empty)
     if nbad:
       bad_rows[f] = nbad
+    if suspect is not None:
+      for reason, n in suspect_rows(arr).items():
+        suspect[reason] = suspect.get(reason, 0) + n
     ids, frame_poses = read_poses(dataset, scene, f)
     if list(ids) != list(models.object_ids):
       raise EvaluationError(
@@ -451,8 +507,11 @@ def scene_collisions(dataset, scene: int, frames: Sequence[int], selected: list,
 
   Returns: ``(collisions, empties)``, per frame bool ``(K,)``.
   """
-  camera_poses = np.asarray(dataset.camera_poses(scene), np.float32)
-  align = np.asarray(dataset.cam0_wrt_table(scene), np.float32)
+  dataset.camera_poses(scene)  # checks the file (frames, shape)
+  dataset.cam0_wrt_table(scene)
+  # graspnetAPI uses the files' own values and dtypes (the dataset reader holds float32)
+  camera_poses = np.load(dataset.camera_dir(scene) / "camera_poses.npy", allow_pickle=False)
+  align = np.load(dataset.camera_dir(scene) / "cam0_wrt_table.npy", allow_pickle=False)
   table = _table_near_objects(models, table_points(cfg.voxel_size), align,
                               read_poses(dataset, scene, 0)[1], cfg)
   groups = []  # (frame index, grasp row indices, crop points)
@@ -460,10 +519,11 @@ def scene_collisions(dataset, scene: int, frames: Sequence[int], selected: list,
     g, obj = selected[fi]
     if not len(g):
       continue
-    poses = frame_poses[fi].astype(np.float64)
-    cam = np.linalg.inv(align @ camera_poses[f]).astype(np.float64)  # table -> this camera
-    scene_models = [_transform(p, poses[o]) for o, p in enumerate(models.points)]
-    pts = np.concatenate(scene_models + [_transform(table, cam)])
+    cam = np.linalg.inv(np.matmul(align, camera_poses[f]))  # table -> this camera
+    # float32 poses times float64 points, in graspnetAPI's order of operations
+    scene_models = [_toolkit_transform(p, frame_poses[fi][o])
+                    for o, p in enumerate(models.points)]
+    pts = np.concatenate(scene_models + [_toolkit_transform(table, cam)])
     for o in np.unique(obj):
       m = scene_models[o]
       crop = np.all((pts > m.min(axis=0) - cfg.outlier) & (pts < m.max(axis=0) + cfg.outlier),
@@ -475,7 +535,7 @@ def scene_collisions(dataset, scene: int, frames: Sequence[int], selected: list,
     return collisions, empties
   n_max = padded_size(max(len(i) for _, i, _ in groups), minimum=16)
   p_max = padded_size(max(len(p) for _, _, p in groups), minimum=256)
-  pts_b = np.zeros((len(groups), p_max, 3), np.float32)
+  pts_b = np.zeros((len(groups), p_max, 3), np.float64)  # float64: see batched_collision
   mask_b = np.zeros((len(groups), p_max), bool)
   grasps_b = np.zeros((len(groups), n_max, 17), np.float32)
   grasps_b[:, :, 4:13] = np.eye(3, dtype=np.float32).reshape(9)
@@ -584,8 +644,9 @@ def evaluate_scene(
   """
   frames = list(frames)
   models = load_scene_models(dataset, scene, cfg.voxel_size)
+  suspect: dict = {}
   raw, frame_poses, bad_rows = read_scene_grasps(dataset, dump, scene, frames, models, cfg,
-                                                 missing_as_empty, grasps_by_frame)
+                                                 missing_as_empty, grasps_by_frame, suspect)
   # grasp_nms walks the grasps in std::sort's order; our NMS keeps the given order on ties
   raw = [a[tie_order.stdsort_descending(a[:, 0])] for a in raw]
   survivors = batched_nms(raw, cfg)
@@ -593,7 +654,7 @@ def evaluate_scene(
   collisions, empties = scene_collisions(dataset, scene, frames, selected, frame_poses, models, cfg)
   mus = scene_force_closure(selected, collisions, empties, frame_poses, models, cfg)
   precision, images = score_images(selected, collisions, empties, mus, cfg)
-  return SceneResult(int(scene), precision, images, models.object_ids, bad_rows)
+  return SceneResult(int(scene), precision, images, models.object_ids, bad_rows, suspect)
 
 
 def summarize(precision: np.ndarray) -> dict:

@@ -106,16 +106,40 @@ def format_table(summary: dict) -> str:
   return "\n".join(lines)
 
 
+OUTPUT_FILES = ("res.npy", "scene_ids.npy", "per_object.json", "per_mu.json", "summary.json")
+"""The files of an evaluation folder, in the order :func:`write_outputs` writes them:
+``summary.json`` last, as the set's completion marker."""
+
+
+def output_paths(out_dir) -> dict:
+  """``{name: out_dir / name}`` for each of :data:`OUTPUT_FILES`."""
+  return {k: Path(out_dir) / k for k in OUTPUT_FILES}
+
+
+def is_complete(out_dir) -> bool:
+  """Whether ``out_dir`` holds a complete result set (its ``summary.json`` exists: the
+  marker :func:`write_outputs` writes last). A folder holding only some of the files is an
+  interrupted write (a full disk, a kill): treat it as absent and score again."""
+  return (Path(out_dir) / "summary.json").is_file()
+
+
 def write_outputs(out_dir, results, summary: dict) -> dict:
-  """Write ``res.npy`` (scenes, frames, 50, 6), ``scene_ids.npy``, ``summary.json`` and
-  ``per_object.json`` / ``per_mu.json`` under ``out_dir`` (atomically). Returns the paths."""
-  out = Path(out_dir)
+  """Write ``res.npy`` (scenes, frames, 50, 6), ``scene_ids.npy``, ``per_object.json``,
+  ``per_mu.json`` and ``summary.json`` under ``out_dir``, as a set.
+
+  Each file is written atomically; ``summary.json``, the set's completion marker
+  (:func:`is_complete`), is removed first and written last, so a write that fails
+  half-way (``ENOSPC``: a :class:`graspjax.io.WriteError` naming the file) leaves a folder
+  without it, which reads as absent, never one that mixes two runs or looks complete.
+
+  Returns: the paths, ``{name: Path}``.
+  """
+  paths = output_paths(out_dir)
+  paths["summary.json"].unlink(missing_ok=True)
   res = np.stack([r.precision for r in results])
-  paths = {k: out / k for k in ("res.npy", "scene_ids.npy", "summary.json", "per_object.json",
-                                 "per_mu.json")}
   atomic_save_npy(paths["res.npy"], res)
   atomic_save_npy(paths["scene_ids.npy"], np.asarray(summary["scenes"]))
-  for key, obj in (("summary.json", summary), ("per_object.json", summary["per_object"]),
-                   ("per_mu.json", summary["per_mu"])):
+  for key, obj in (("per_object.json", summary["per_object"]), ("per_mu.json", summary["per_mu"]),
+                   ("summary.json", summary)):
     atomic_write_bytes(paths[key], json.dumps(obj, indent=2).encode())
   return paths

@@ -10,10 +10,10 @@
   rule with the network image's K), then GG-CNN maps or Chu anchor labels.
 * :func:`train_step` is pure (``(state, batch, rng) -> (state, metrics)``; the rng is folded
   with the step), jitted with the state donated; data parallel over a ('data',) mesh.
-* :func:`train` ``(config, workdir) -> dict``: resumes from ``workdir/checkpoints``
-  (:class:`graspjax.training.checkpoint.Checkpointer`: state + grain iterator), writes
-  ``config.json`` and ``metrics.jsonl`` (train lines, held-out loss lines), stops on a
-  NaN/inf loss (:class:`graspjax.avn.trainer.NonFiniteLossError`).
+* :func:`train` ``(config, workdir) -> dict``: :func:`make_trainer` through
+  :func:`graspjax.training.loop.run` (resume of state + grain iterator, ``config.json``,
+  ``metrics.jsonl`` with train lines and held-out loss lines, a stop on a NaN/inf loss:
+  :class:`graspjax.training.loop.NonFiniteLossError`).
 * :func:`make_predictor` ``(workdir, overrides) -> predict(rgb, depth, K) -> (N, 17)``: a full
   resolution frame in, 6-DoF grasps in its camera frame out (centred crop of the
   network's aspect ratio resized to the network input, as the evaluation pipeline; the
@@ -27,8 +27,6 @@ import dataclasses
 import functools
 import json
 import os
-import sys
-import time
 from pathlib import Path
 from typing import Any, Callable, Literal, Sequence
 
@@ -40,9 +38,9 @@ import optax
 from graspjax import config as config_lib
 from graspjax.avn import labels as labels_lib
 from graspjax.avn import trainer as avn_train
-from graspjax.avn.trainer import NonFiniteLossError, OptimConfig, TrainState
+from graspjax.avn.trainer import OptimConfig, TrainState
+from graspjax.data import augment, frames, pipeline
 from graspjax.data.pipeline import PipelineConfig
-from graspjax.io import atomic_write_text
 from graspjax.planar import chu, ggcnn
 from graspjax.planar.rectangles import (
   RectLabelConfig,
@@ -51,6 +49,10 @@ from graspjax.planar.rectangles import (
   rect_grasps,
   table_rects,
 )
+from graspjax.training import loop
+from graspjax.training import mesh as mesh_lib
+from graspjax.training.checkpoint import restore_on_first_device
+from graspjax.training.loop import NonFiniteLossError
 
 __all__ = ["GGCNNTrainConfig", "ChuTrainConfig", "train", "train_step", "make_predictor",
            "load_run_config", "restore", "NonFiniteLossError"]
@@ -186,6 +188,7 @@ def chu_targets(batch: dict, config: ChuTrainConfig, rng: jax.Array) -> tuple[di
 
 def model_loss(params, batch_stats, batch: dict, rng: jax.Array, config: PlanarConfig, train: bool):
   """``(loss, (metrics, new_batch_stats))`` of a batch for either model (pure)."""
+  batch = augment.apply(batch, config.data.image_wh)  # data.augment='device': crop + jitter here
   valid = batch.get("valid")
   if config.kind == "ggcnn":
     targets, dropped = ggcnn_targets(batch, config)
@@ -240,11 +243,6 @@ def eval_step(state: TrainState, batch: dict, config: PlanarConfig) -> dict:
 # ---------------------------------------------------------------------------- loop
 
 
-def write_config(workdir: Path, config: PlanarConfig) -> None:
-  if jax.process_index() == 0:
-    atomic_write_text(workdir / "config.json", config_lib.to_json(config) + "\n")
-
-
 def load_run_config(workdir: str | os.PathLike) -> PlanarConfig:
   """The config a planar run wrote to ``workdir/config.json`` (class chosen by ``kind``)."""
   path = Path(workdir) / "config.json"
@@ -258,8 +256,6 @@ def load_run_config(workdir: str | os.PathLike) -> PlanarConfig:
 
 
 def _iterators(config: PlanarConfig, mesh):
-  from graspjax.data import pipeline
-
   if not config.data.dataset:
     raise config_lib.ConfigError("data.dataset is empty: set --set data.dataset=PATH")
   label_config = labels_lib.LabelConfig()
@@ -270,94 +266,50 @@ def _iterators(config: PlanarConfig, mesh):
   return train_it, make_eval
 
 
+def summarise_eval(total: dict) -> dict:
+  """The held-out summary of :func:`eval_step` sums: each term per frame, and ``frames``."""
+  total = dict(total)
+  n = max(float(total.pop("frames")), 1.0)
+  summary = {k: float(v) / n for k, v in total.items()}
+  summary["frames"] = n
+  return summary
+
+
+def make_trainer(config: PlanarConfig, *, train_iterator=None, make_eval_iterator=None) -> loop.Trainer:
+  """The planar model of ``config`` as a :class:`graspjax.training.loop.Trainer`
+  (arguments as :func:`train`)."""
+  validate(config)
+  mesh = mesh_lib.make_mesh(config.mesh_shape, config.data.batch_size)
+  if train_iterator is None:
+    train_iterator, default_eval = _iterators(config, mesh)
+    make_eval_iterator = make_eval_iterator or default_eval
+  state, shardings = mesh_lib.init_replicated(functools.partial(init_state, config=config),
+                                              jax.random.key(config.seed), mesh)
+  return loop.Trainer(
+    config=config, mesh=mesh, state=state, shardings=shardings,
+    train_step=make_train_step(config, shardings), train_batches=lambda start: train_iterator,
+    batch_size=config.data.batch_size, checkpoint_iterator=True,
+    eval_step=jax.jit(functools.partial(eval_step, config=config)) if make_eval_iterator else None,
+    eval_batches=make_eval_iterator, summarise_eval=summarise_eval, eval_limit=config.eval_batches,
+    eval_split=config.eval_split, description=f"train {config.kind}")
+
+
 def train(config: PlanarConfig, workdir: str | os.PathLike, *, train_iterator=None,
           make_eval_iterator=None) -> dict:
-  """Train (or resume) a planar model in ``workdir``; returns the final metrics.
+  """Train (or resume) a planar model in ``workdir`` through :func:`graspjax.training.loop.run`.
 
   Layout as :func:`graspjax.avn.trainer.train`: ``config.json``, ``metrics.jsonl``,
-  ``checkpoints/<step>/``. ``train_iterator`` / ``make_eval_iterator`` override the data
-  (the train iterator must be checkpointable, e.g. a pipeline ``DeviceIterator``).
+  ``environment.jsonl``, ``checkpoints/<step>/``. ``train_iterator`` / ``make_eval_iterator``
+  override the data (the train iterator must be checkpointable, e.g. a pipeline
+  ``DeviceIterator``).
 
   Returns: ``{'train': last train metrics, 'eval': last held-out summary, 'step': int,
   'state': TrainState}``.
 
-  Raises: :class:`graspjax.avn.trainer.NonFiniteLossError` on a NaN/inf loss.
+  Raises: :class:`graspjax.training.loop.NonFiniteLossError` on a NaN/inf loss.
   """
-  from tqdm import tqdm
-
-  from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
-
-  validate(config)
-  workdir = Path(workdir)
-  workdir.mkdir(parents=True, exist_ok=True)
-  write_config(workdir, config)
-  mesh = avn_train.make_mesh(config)
-  if config.data.batch_size % mesh.size:
-    raise config_lib.ConfigError(f"data.batch_size {config.data.batch_size} is not divisible by the "
-                                 f"{mesh.size} devices of the mesh")
-  if train_iterator is None:
-    train_iterator, default_eval = _iterators(config, mesh)
-    make_eval_iterator = make_eval_iterator or default_eval
-  rng0 = jax.random.key(config.seed)
-  init = functools.partial(init_state, config=config)
-  abstract = jax.eval_shape(init, rng0)
-  shardings = avn_train.state_shardings(abstract, mesh)
-  state = jax.jit(init, out_shardings=shardings)(rng0)
-  ckpt = Checkpointer(workdir / "checkpoints", max_to_keep=config.keep_checkpoints)
-  if ckpt.latest_step() is not None:
-    state = ckpt.restore(None, abstract_with_sharding(state, shardings), train_iterator)
-  start = int(jax.device_get(state.step))
-  step_fn = make_train_step(config, shardings)
-  eval_fn = jax.jit(functools.partial(eval_step, config=config))
-  rng = jax.random.key(config.seed + 1)
-  writer = avn_train._MetricsWriter(workdir / "metrics.jsonl")
-  main = jax.process_index() == 0
-  bar = tqdm(total=config.steps, initial=start, desc=f"train {config.kind}",
-             disable=not (main and config.progress), dynamic_ncols=True, file=sys.stderr)
-
-  def run_eval(step):
-    if make_eval_iterator is None:
-      return {}
-    total = None
-    for i, batch in enumerate(make_eval_iterator()):
-      if config.eval_batches and i >= config.eval_batches:
-        break
-      c = jax.device_get(eval_fn(state, batch))
-      total = c if total is None else {k: total[k] + c[k] for k in total}
-    if total is None:
-      return {}
-    n = max(float(total.pop("frames")), 1.0)
-    summary = {k: float(v) / n for k, v in total.items()}
-    summary["frames"] = n
-    writer.write({"kind": "eval", "step": step, "split": config.eval_split, **summary})
-    return summary
-
-  pending, last, summary = [], {}, {}
-  t0 = time.perf_counter()
-  try:
-    for step in range(start, config.steps):
-      batch = next(train_iterator)
-      state, metrics = step_fn(state, batch, rng)
-      pending.append(metrics)
-      done = step + 1
-      bar.update(1)
-      if done % config.log_every == 0 or done == config.steps:
-        last = avn_train.summarise_steps(
-          pending, done, time.perf_counter() - t0, config.data.batch_size,
-          f"workdir {workdir}; last checkpoint: step {ckpt.latest_step()}")
-        writer.write({"kind": "train", "step": done, **last})
-        bar.set_postfix(loss=f"{last['loss']:.4g}")
-        pending = []
-        t0 = time.perf_counter()
-      if done % config.checkpoint_every == 0 or done == config.steps:
-        ckpt.save(done, state, train_iterator)
-      if (config.eval_every and done % config.eval_every == 0) or done == config.steps:
-        summary = run_eval(done) or summary
-  finally:
-    bar.close()
-    writer.close()
-    ckpt.close()
-  return {"train": last, "eval": summary, "step": int(jax.device_get(state.step)), "state": state}
+  trainer = make_trainer(config, train_iterator=train_iterator, make_eval_iterator=make_eval_iterator)
+  return loop.run(trainer, workdir)
 
 
 # ----------------------------------------------------------------------- inference
@@ -366,8 +318,6 @@ def train(config: PlanarConfig, workdir: str | os.PathLike, *, train_iterator=No
 def restore(workdir: str | os.PathLike, step: int | None = None) -> tuple[PlanarConfig, dict]:
   """``(config, {'params', 'batch_stats'})`` of a run's latest (or ``step``) checkpoint, on
   the first local device. Raises FileNotFoundError without config.json or checkpoint."""
-  from graspjax.training.checkpoint import restore_on_first_device
-
   config = load_run_config(workdir)
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
   state = restore_on_first_device(Path(workdir) / "checkpoints", abstract, step)
@@ -391,8 +341,6 @@ def network_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, image_wh, m
   """:func:`graspjax.data.frames.network_frame` plus its region: ``(rgb, depth (nearest), K,
   crop (x0, y0, w, h))`` (``mode``: the model's ``PipelineConfig.frame``; the planar configs'
   16:9 network sizes make ``resize`` and ``crop`` the same whole-frame region on 16:9 frames)."""
-  from graspjax.data import frames
-
   return (*frames.network_frame(rgb, depth, K, image_wh, mode),
           frames.network_crop(depth.shape, image_wh, mode))
 

@@ -11,14 +11,17 @@
   In training the crop is centred on each seed's nearest label grasp point and rotated by
   that label's view frame, as the baseline does.
 * :func:`train_step` ``(state, batch, config) -> (state, metrics)`` is pure and jitted
-  with the state donated; :func:`train` is the loop (resumes from the newest Orbax
-  checkpoint in ``workdir/checkpoints``; ``metrics.jsonl``; ``config.json``). The data
-  stream is a deterministic function of (seed, step), so a resumed run sees the same
-  batches without a saved iterator.
+  with the state donated; :func:`make_trainer` describes the network to
+  :func:`graspjax.training.loop.run` (resume, checkpoints, ``metrics.jsonl``,
+  ``config.json``, the eval schedule with a final held-out eval); :func:`train` runs it.
+  The data stream is a deterministic function of (seed, step), so a resumed run sees the
+  same batches without a saved iterator.
 * :func:`make_predictor` ``(workdir, overrides) -> predict(rgb, depth, K) -> (N, 17)``.
 
-Runs on one device (the default one); batches are built on the host by a small thread
-pool.
+Data parallel over a ('data',) mesh of ``mesh_shape`` devices (every device of every
+process by default; :mod:`graspjax.training.mesh`): each process builds its rows of every
+batch on the host with a small thread pool, and batch statistics are over the global
+batch, so 1 and N devices take the same steps.
 """
 
 from __future__ import annotations
@@ -26,10 +29,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import functools
-import json
 import os
-import sys
-import time
 from pathlib import Path
 from typing import Callable
 
@@ -41,13 +41,16 @@ import optax
 from graspjax import config as config_lib
 from graspjax.avn import trainer as avn_train
 from graspjax.avn.trainer import OptimConfig, TrainState
-from graspjax.io import atomic_write_text
+from graspjax.data.graspnet import GraspNetDataset, frame_subset
 from graspjax.pointnet import decode as decode_lib
 from graspjax.pointnet import model as model_lib
 from graspjax.pointnet import targets as targets_lib
 from graspjax.pointnet.decode import DecodeConfig
 from graspjax.pointnet.model import PointNetConfig
 from graspjax.pointnet.targets import TargetConfig
+from graspjax.training import loop
+from graspjax.training import mesh as mesh_lib
+from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,7 +61,7 @@ class DataConfig:
     dataset: GraspNet-layout root. camera: 'kinect' | 'realsense'.
     split: scene split of the training frames; scenes: explicit scene ids instead.
     frames: frames per scene (0: all), spread with ``frame_stride``.
-    batch_size: frames per step.
+    batch_size: frames per step (the global batch; each process builds its share).
     workers: host threads building batches; prefetch: batches built ahead.
   """
 
@@ -95,6 +98,7 @@ class PointNetTrainConfig:
     lr_boundaries: when set, the learning rate is ``optim.learning_rate`` times
       ``optim.decay_factor`` per boundary passed (the baseline decays by 0.1 at epochs 8,
       12 and 16); ``optim.schedule`` is then ignored (warm-up still applies).
+    mesh_shape: shape of the ('data',) device mesh; -1 = every device of every process.
     progress: tqdm bar.
   """
 
@@ -113,6 +117,7 @@ class PointNetTrainConfig:
   eval_frames: int = 0
   eval_every: int = 0
   lr_boundaries: tuple[int, ...] = ()
+  mesh_shape: tuple[int, ...] = (-1,)
   progress: bool = True
 
   def validate(self) -> None:
@@ -272,15 +277,19 @@ def _step_key(config: PointNetTrainConfig) -> PointNetTrainConfig:
                              steps=config.steps if keep_steps else 1)
 
 
-def make_train_step(config: PointNetTrainConfig):
+def make_train_step(config: PointNetTrainConfig, mesh=None):
   """:func:`train_step` jitted with the state donated: ``step(state, batch)`` (one compiled
-  function per model / loss / optimiser setting in a process)."""
-  return _jitted_step(_step_key(config))
+  function per model / loss / optimiser setting and mesh in a process). With ``mesh`` the
+  new state is replicated over it (data parallel; batches split over 'data')."""
+  return _jitted_step(_step_key(config), mesh)
 
 
 @functools.lru_cache(maxsize=4)
-def _jitted_step(config: PointNetTrainConfig):
-  return jax.jit(functools.partial(train_step, config=config), donate_argnums=(0,))
+def _jitted_step(config: PointNetTrainConfig, mesh):
+  fn = functools.partial(train_step, config=config)
+  if mesh is None:
+    return jax.jit(fn, donate_argnums=(0,))
+  return jax.jit(fn, donate_argnums=(0,), out_shardings=(mesh_lib.replicated(mesh), None))
 
 
 def eval_terms(state: TrainState, batch: dict, config: PointNetTrainConfig) -> dict:
@@ -298,13 +307,25 @@ def _jitted_eval(config: PointNetTrainConfig):
   return jax.jit(functools.partial(eval_terms, config=config))
 
 
+def eval_step(state: TrainState, batch: dict, config: PointNetTrainConfig) -> dict:
+  """:func:`eval_terms` of one held-out batch plus ``batches`` (1), summed by the loop."""
+  terms = dict(_eval_fn(config)(state, batch))
+  terms["batches"] = np.float32(1.0)
+  return terms
+
+
+def summarise_eval(total: dict) -> dict:
+  """The mean of each eval term over the held-out batches."""
+  total = dict(total)
+  n = max(float(total.pop("batches")), 1.0)
+  return {k: float(v) / n for k, v in total.items()}
+
+
 # ------------------------------------------------------------------------------ data
 
 
 def frame_list(config: PointNetTrainConfig, split: str | None = None) -> list[tuple[int, int]]:
   """(scene, frame) pairs of the training split (or ``split``)."""
-  from graspjax.data.graspnet import GraspNetDataset, frame_subset
-
   dc = config.data
   ds = GraspNetDataset(dc.dataset, dc.camera)
   if dc.scenes and split is None:
@@ -331,11 +352,11 @@ class RecordStream:
   """Deterministic batches: batch ``b`` holds records ``b*B .. b*B+B-1`` of the infinite
   stream whose epoch ``e`` is ``permutation(seed, e)`` of :func:`frame_list`; record
   ``r``'s randomness (point sampling, label subsets, augmentation) comes from
-  ``default_rng([seed, r])``. Batches are built ahead by ``data.workers`` threads."""
+  ``default_rng([seed, r])``. Each process builds only its rows of a batch
+  (:func:`graspjax.training.mesh.process_rows`; all of them on one process). Batches are
+  built ahead by ``data.workers`` threads."""
 
   def __init__(self, config: PointNetTrainConfig, start_batch: int = 0, pairs=None):
-    from graspjax.data.graspnet import GraspNetDataset
-
     self.config = config
     self.pairs = pairs if pairs is not None else frame_list(config)
     self.dataset = GraspNetDataset(config.data.dataset, config.data.camera)
@@ -359,7 +380,7 @@ class RecordStream:
 
   def batch(self, b: int) -> dict:
     bs = self.config.data.batch_size
-    return stack([self.record(b * bs + j) for j in range(bs)])
+    return stack([self.record(b * bs + j) for j in mesh_lib.process_rows(bs)])
 
   def __iter__(self):
     return self
@@ -379,8 +400,6 @@ class RecordStream:
 def eval_records(config: PointNetTrainConfig) -> list[dict]:
   """The held-out records: ``eval_frames`` frames of ``eval_split``, scenes in turn,
   frames spread over each scene, fixed randomness (no augmentation)."""
-  from graspjax.data.graspnet import GraspNetDataset
-
   if not config.eval_split or config.eval_frames <= 0:
     return []
   ds = GraspNetDataset(config.data.dataset, config.data.camera)
@@ -401,10 +420,6 @@ def eval_records(config: PointNetTrainConfig) -> list[dict]:
 # ------------------------------------------------------------------------------ loop
 
 
-def write_config(workdir: Path, config: PointNetTrainConfig) -> None:
-  atomic_write_text(workdir / "config.json", config_lib.to_json(config) + "\n")
-
-
 def load_run_config(workdir) -> PointNetTrainConfig:
   """The :class:`PointNetTrainConfig` a run wrote to ``workdir/config.json``."""
   path = Path(workdir) / "config.json"
@@ -414,97 +429,73 @@ def load_run_config(workdir) -> PointNetTrainConfig:
 
 
 def _abstract_state(config: PointNetTrainConfig):
-  from graspjax.training.checkpoint import abstract_with_sharding
-
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
   sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
   return abstract_with_sharding(abstract, jax.tree_util.tree_map(lambda _: sharding, abstract))
 
 
-def train(config: PointNetTrainConfig, workdir: str | os.PathLike, *, batches=None) -> dict:
-  """Train (or resume) in ``workdir``; returns ``{'train': last metrics, 'eval': ...,
-  'step': int, 'state': TrainState}``.
+def eval_batches(records: list[dict], batch_size: int, mesh) -> list[dict]:
+  """The held-out records in global batches of ``batch_size`` on ``mesh`` (the last one
+  padded by repeating its last record: a static batch size; that record weighs a little
+  more)."""
+  out = []
+  for i in range(0, len(records), batch_size):
+    chunk = records[i:i + batch_size]
+    chunk = chunk + [chunk[-1]] * (batch_size - len(chunk))
+    out.append(mesh_lib.global_batch(stack(chunk), mesh))
+  return out
 
-  Layout: ``config.json``, ``metrics.jsonl`` (``kind`` train / eval lines),
-  ``checkpoints/<step>/`` (Orbax: step, params, optimizer state, batch stats).
+
+def make_trainer(config: PointNetTrainConfig, *, batches=None) -> loop.Trainer:
+  """The point-cloud network as a :class:`graspjax.training.loop.Trainer` (``batches`` as
+  :func:`train`)."""
+  config.validate()
+  mesh = mesh_lib.make_mesh(config.mesh_shape, config.data.batch_size)
+  state, shardings = mesh_lib.init_replicated(functools.partial(init_state, config=config),
+                                              jax.random.key(config.seed), mesh)
+  jitted = make_train_step(config, mesh)
+
+  def step(state, batch, rng):
+    del rng  # the network's step is deterministic; its randomness is in the records
+    return jitted(state, batch)
+
+  def train_batches(start: int):
+    if batches is not None:
+      return mesh_lib.OnMesh(batches, mesh, whole=True)
+    return mesh_lib.OnMesh(RecordStream(config, start_batch=start), mesh, whole=False)
+
+  held_out: list[dict] = []
+
+  def make_eval():
+    if not held_out:
+      held_out.extend(eval_batches(eval_records(config), config.data.batch_size, mesh))
+    return held_out
+
+  has_eval = bool(config.eval_split) and config.eval_frames > 0
+  return loop.Trainer(
+    config=config, mesh=mesh, state=state, shardings=shardings, train_step=step,
+    train_batches=train_batches, batch_size=config.data.batch_size, checkpoint_iterator=False,
+    eval_step=functools.partial(eval_step, config=config) if has_eval else None,
+    eval_batches=make_eval if has_eval else None, summarise_eval=summarise_eval,
+    eval_split=config.eval_split, rate_name="frames_per_second")
+
+
+def train(config: PointNetTrainConfig, workdir: str | os.PathLike, *, batches=None) -> dict:
+  """Train (or resume) in ``workdir`` through :func:`graspjax.training.loop.run`; returns
+  ``{'train': last metrics, 'eval': ..., 'step': int, 'state': TrainState}``.
+
+  Layout: ``config.json``, ``metrics.jsonl`` (``kind`` train / eval lines; a held-out eval
+  every ``eval_every`` steps and at the end when ``eval_split`` and ``eval_frames`` are
+  set), ``environment.jsonl``, ``checkpoints/<step>/`` (Orbax: step, params, optimizer
+  state, batch stats).
 
   Args:
-    batches: optional iterable of batches to use instead of the dataset stream
-      (tests); it is not checkpointed.
+    batches: optional iterable of whole global host batches to use instead of the dataset
+      stream (tests); it is not checkpointed (a resumed run starts it again).
 
-  Raises: :class:`graspjax.avn.trainer.NonFiniteLossError` on a NaN/inf loss.
+  Raises: :class:`graspjax.training.loop.NonFiniteLossError` on a NaN/inf loss.
   """
-  from tqdm import tqdm
-
-  from graspjax.training.checkpoint import Checkpointer
-
-  config.validate()
-  workdir = Path(workdir)
-  workdir.mkdir(parents=True, exist_ok=True)
-  write_config(workdir, config)
-  ckpt = Checkpointer(workdir / "checkpoints", max_to_keep=config.keep_checkpoints)
-  start = ckpt.latest_step()
-  if start is not None:
-    state = ckpt.restore(start, _abstract_state(config))
-  else:
-    state = jax.jit(functools.partial(init_state, config=config))(jax.random.key(config.seed))
-  start = int(jax.device_get(state.step))
-  stream = None
-  if batches is None:
-    stream = RecordStream(config, start_batch=start)
-    batches = stream
-  batches = iter(batches)
-  step_fn = make_train_step(config)
-  held_out = eval_records(config) if config.eval_every else []
-  eval_fn = _eval_fn(config)
-  log = open(workdir / "metrics.jsonl", "a")
-  bar = tqdm(total=config.steps, initial=start, desc="train", disable=not config.progress,
-             file=sys.stderr, dynamic_ncols=True)
-  last, summary, pending = {}, {}, []
-  t0 = time.perf_counter()
-
-  def run_eval(step):
-    if not held_out:
-      return {}
-    bs = config.data.batch_size
-    tot = []
-    for i in range(0, len(held_out), bs):
-      chunk = held_out[i:i + bs]
-      # a static batch size: the repeated last record weighs a little more
-      chunk = chunk + [chunk[-1]] * (bs - len(chunk))
-      tot.append(jax.device_get(eval_fn(state, stack(chunk))))
-    res = {k: float(np.mean([t[k] for t in tot])) for k in tot[0]}
-    log.write(json.dumps({"kind": "eval", "step": step, "split": config.eval_split, **res}) + "\n")
-    log.flush()
-    return res
-
-  try:
-    for step in range(start, config.steps):
-      batch = next(batches)
-      state, metrics = step_fn(state, batch)
-      pending.append(metrics)
-      done = step + 1
-      bar.update(1)
-      if done % config.log_every == 0 or done == config.steps:
-        last = avn_train.summarise_steps(
-          pending, done, time.perf_counter() - t0, config.data.batch_size,
-          f"workdir {workdir}; last checkpoint: step {ckpt.latest_step()}", "frames_per_second")
-        log.write(json.dumps({"kind": "train", "step": done, **last}) + "\n")
-        log.flush()
-        bar.set_postfix(loss=f"{last['loss']:.4g}")
-        pending = []
-        t0 = time.perf_counter()
-      if done % config.checkpoint_every == 0 or done == config.steps:
-        ckpt.save(done, state)
-      if config.eval_every and (done % config.eval_every == 0 or done == config.steps):
-        summary = run_eval(done) or summary
-  finally:
-    bar.close()
-    log.close()
-    ckpt.close()
-    if stream is not None:
-      stream.close()
-  return {"train": last, "eval": summary, "step": int(jax.device_get(state.step)), "state": state}
+  return loop.run(make_trainer(config, batches=batches), workdir)
 
 
 # ------------------------------------------------------------------------- inference
@@ -512,8 +503,6 @@ def train(config: PointNetTrainConfig, workdir: str | os.PathLike, *, batches=No
 
 def restore(workdir, overrides=()) -> tuple[PointNetTrainConfig, dict]:
   """``(config with overrides applied, variables)`` of a run's newest checkpoint."""
-  from graspjax.training.checkpoint import Checkpointer
-
   config = config_lib.apply_overrides(load_run_config(workdir), overrides)
   with Checkpointer(Path(workdir) / "checkpoints") as ckpt:
     state = ckpt.restore(None, _abstract_state(config))

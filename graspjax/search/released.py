@@ -1,9 +1,9 @@
 """The authors' released grasp search (RGB Matters code), jitted: an ablation of FAS.
 
 The released code (GouMinghao/rgb_matters, ``convert_grasp`` with
-``ModelFreeCollisionDetector``; read, not copied; DESIGN.md section 2) replaces the
-paper's search by a cheaper, different one. :func:`released_search` reimplements it as a
-pure JAX function with static shapes, so the detector can run it in place of
+``ModelFreeCollisionDetector``; read, not copied; docs/method.md, "The authors' released
+search") replaces the paper's search by a cheaper, different one. :func:`released_search`
+reimplements it as a pure JAX function with static shapes, so the detector can run it in place of
 :func:`graspjax.search.fas.fas` (``DetectorConfig.search = 'released'``). For one image:
 
 1. **Search cloud.** Every valid pixel of the depth image back-projected with its K

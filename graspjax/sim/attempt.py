@@ -2,18 +2,28 @@
 
 Per attempt the scene starts afresh (``mj_resetData``: the objects at their annotated
 poses, at rest) and the gripper is shaped and placed for the grasp
-(:func:`graspjax.sim.gripper.place`). Then:
+(:func:`graspjax.sim.gripper.place`): its finger length is the grasp's depth, and its
+opening depends on ``SimConfig.approach``:
 
-1. **Approach** (kinematic): the open hand is swept from ``standoff`` behind the grasp
+* ``'open'`` (default): the fingers stand at the full opening
+  :data:`graspjax.sim.gripper.OPEN_WIDTH` (0.1 m) on the way in and at the grasp pose, and
+  close from there, as a parallel-jaw gripper executes a grasp; the grasp's own width
+  only matters through where the fingers meet the object.
+* ``'grasp_width'``: the fingers already stand at the grasp's width (the metric's boxes),
+  and close from there.
+
+Then:
+
+1. **Approach** (kinematic): the placed hand is swept from ``standoff`` behind the grasp
    along its approach axis to the grasp pose in steps of ``approach_step``; at each
    step MuJoCo's collision detection runs with the objects where they are. Any contact
    of the palm or a finger with an object or the table fails the attempt: at the grasp
-   pose itself the reason is ``collision`` (what the metric calls a collision), before
-   it ``approach``. The hand moves in free space only, so sweeping it kinematically is
-   the same as a stiff arm that stops at the first touch.
+   pose itself the reason is ``collision`` (with ``'grasp_width'``, what the metric calls
+   a collision), before it ``approach``. The hand moves in free space only, so sweeping
+   it kinematically is the same as a stiff arm that stops at the first touch.
 2. **Close** (dynamics from here on): the finger servos close for ``close_time``;
    each finger presses with at most ``grip_force``. If no object touches both fingers
-   the attempt is ``empty``.
+   the attempt is ``empty``. The opening the fingers reach is ``Outcome.width``.
 3. **Lift**: the hand rises ``lift_height`` in ``lift_time`` (smooth step). If the
    gripped object has not risen ``success_height`` by the end: ``slipped``.
 4. **Hold** for ``hold_time``: success (``ok``) when the object is still at least
@@ -44,12 +54,15 @@ class Outcome:
     reason: one of :data:`REASONS`.
     object: index (scene order) of the object gripped between both fingers, -1 if none.
     rise: how far that object rose by the end, m (0 when none).
+    width: the fingers' opening when they had closed (before the lift), m; ``nan`` when
+      the attempt ended before closing (``collision`` / ``approach``).
   """
 
   success: bool
   reason: str
   object: int = -1
   rise: float = 0.0
+  width: float = float("nan")
 
 
 def _gripper_contacts(scene) -> tuple[bool, set, set]:
@@ -112,7 +125,9 @@ def execute(scene, rotation, translation, width: float, depth: float) -> Outcome
     scene: :class:`graspjax.sim.scene.Scene` (its model is modified: gripper placement).
     rotation: ``(3, 3)`` gripper -> world (columns approach, closing, height).
     translation: ``(3,)`` grasp point, m.
-    width: grasp width, m (clipped to ``[0, 0.1]`` like the metric).
+    width: grasp width, m (clipped to ``[0, 0.1]`` like the metric); the hand's opening
+      on the way in with ``scene.cfg.approach == 'grasp_width'``, unused with ``'open'``
+      (the hand comes in at :data:`graspjax.sim.gripper.OPEN_WIDTH`).
     depth: grasp depth, m.
 
   Returns: :class:`Outcome`.
@@ -120,7 +135,9 @@ def execute(scene, rotation, translation, width: float, depth: float) -> Outcome
   import mujoco  # noqa: PLC0415
 
   m, d, cfg, ids = scene.model, scene.data, scene.cfg, scene.gripper
-  width = float(np.clip(width, 0.0, 0.1))
+  width = float(np.clip(width, 0.0, gripper_lib.OPEN_WIDTH))
+  if getattr(cfg, "approach", "open") == "open":
+    width = gripper_lib.OPEN_WIDTH
   gripper_lib.place(m, ids, rotation, translation, width, depth)
   mujoco.mj_resetData(m, d)
   reason = approach_clear(scene, rotation, translation)
@@ -138,8 +155,9 @@ def execute(scene, rotation, translation, width: float, depth: float) -> Outcome
     mujoco.mj_step(m, d)
   _, left, right = _gripper_contacts(scene)
   held = sorted(left & right)
+  closed = gripper_lib.opening(m, d, ids)
   if not held:
-    return Outcome(False, "empty")
+    return Outcome(False, "empty", width=closed)
   # 3. lift
   n_lift = int(round(cfg.lift_time / dt))
   for i in range(1, n_lift + 1):
@@ -157,14 +175,14 @@ def execute(scene, rotation, translation, width: float, depth: float) -> Outcome
 
   o, rise = gripped_rise()
   if rise < cfg.success_height:
-    return Outcome(False, "slipped", o, rise)
+    return Outcome(False, "slipped", o, rise, closed)
   # 4. hold
   for _ in range(int(round(cfg.hold_time / dt))):
     mujoco.mj_step(m, d)
   o, rise = gripped_rise()
   if o < 0 or rise < cfg.success_height:
-    return Outcome(False, "dropped", o, rise)
-  return Outcome(True, "ok", o, rise)
+    return Outcome(False, "dropped", o, rise, closed)
+  return Outcome(True, "ok", o, rise, closed)
 
 
 def grasp_to_world(rows, camera_to_world) -> tuple[np.ndarray, np.ndarray]:

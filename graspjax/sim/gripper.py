@@ -50,6 +50,7 @@ FINGER_DAMPING = 100.0  # N s/m: closing speed ~ grip_force / FINGER_DAMPING
 FINGER_MASS = 0.05  # kg
 HAND_MASS = 0.5  # kg
 PARK_HEIGHT = 5.0  # m: where the gripper waits (far above everything)
+OPEN_WIDTH = 0.1  # m: the widest opening (the metric clips widths here), the open approach's
 
 
 def gripper_xml(cfg) -> str:
@@ -158,8 +159,20 @@ def _set_box(model, geom: int, pos, half) -> None:
   model.bvh_aabb[model.body_bvhadr[body]] = [*pos, *half]
 
 
+def opening(model, data, ids: GripperIds) -> float:
+  """Distance between the fingers' inner faces now, m: the placed width minus how far
+  each finger has moved in (joint values)."""
+  placed = float(model.jnt_range[ids.finger_joints[0]][1]) * 2
+  q = sum(float(data.qpos[a]) for a in ids.finger_qpos)
+  return placed - q
+
+
 def place(model, ids: GripperIds, rotation, translation, width: float, depth: float) -> None:
   """Shape the gripper for a grasp and put it there (model parameters; reset data after).
+
+  ``width`` is the opening the hand is placed with (the fingers then close from it): the
+  grasp's width for ``SimConfig.approach = 'grasp_width'``, :data:`OPEN_WIDTH` for
+  ``'open'``.
 
   Args:
     model: the scene's ``mujoco.MjModel`` (modified in place).

@@ -184,12 +184,13 @@ def write_frame(path, result: FrameResult) -> Path:
 
 def simulate_scene(dataset, dump, scene: int, frames: Sequence[int],
                    cfg: scene_lib.SimConfig = scene_lib.SimConfig(), top_k: int = 0, out=None,
-                   bar=None) -> dict:
+                   bar=None, cache_dir=None) -> dict:
   """Simulate one scene's frames (inputs already checked by :func:`check_inputs`).
 
   Builds the scene once, then per frame: the objects at the frame's poses, the dump
   file's rows (the metric's top ``top_k`` when ``top_k > 0``), one attempt each,
-  ``OUT/scene_XXXX/<camera>/NNNN.npz`` written when ``out`` is given.
+  ``OUT/scene_XXXX/<camera>/NNNN.npz`` written when ``out`` is given. ``cache_dir``: the
+  decomposition cache (:func:`graspjax.sim.shapes.coacd_pieces`).
 
   Returns: ``{'reasons': {reason: count}, 'attempts', 'successes', 'build_seconds',
   'attempt_seconds', 'success_at_k'}`` (the last: per frame sim-success@``top_k``,
@@ -202,7 +203,7 @@ def simulate_scene(dataset, dump, scene: int, frames: Sequence[int],
   counts = {r: 0 for r in attempt_lib.REASONS}
   start = time.perf_counter()
   models = ev.load_scene_models(dataset, scene) if top_k else None
-  sim, _ = scene_lib.load_scene(dataset, scene, frames[0], cfg)
+  sim, _ = scene_lib.load_scene(dataset, scene, frames[0], cfg, cache_dir)
   build_seconds = time.perf_counter() - start
   attempt_seconds = 0.0
   ok = tried = 0
@@ -245,18 +246,19 @@ class _SceneJob:
   cfg: scene_lib.SimConfig
   top_k: int
   out: str | None
+  cache_dir: str | None = None
 
 
 def _run_scene_job(job: _SceneJob) -> dict:
   from graspjax.data.graspnet import GraspNetDataset  # noqa: PLC0415
 
   return simulate_scene(GraspNetDataset(job.root, job.camera), job.dump, job.scene,
-                        job.frames, job.cfg, job.top_k, job.out)
+                        job.frames, job.cfg, job.top_k, job.out, cache_dir=job.cache_dir)
 
 
 def simulate(dataset, dump, scenes: Sequence[int], frames: Sequence[int],
              cfg: scene_lib.SimConfig = scene_lib.SimConfig(), top_k: int = 0, out=None,
-             progress: bool = True, engine=None) -> dict:
+             progress: bool = True, engine=None, cache_dir=None) -> dict:
   """Simulate a dump folder; returns the summary (and writes the outputs under ``out``).
 
   Args:
@@ -271,6 +273,8 @@ def simulate(dataset, dump, scenes: Sequence[int], frames: Sequence[int],
       engine).
     engine: :func:`graspjax.engines.make_engine` spec (``local``, ``local:N``, ``ray``):
       scenes run in parallel, one task each; the outcomes do not depend on it.
+    cache_dir: the decomposition cache (:func:`graspjax.sim.shapes.coacd_pieces`; default
+      :func:`graspjax.sim.shapes.default_cache_dir`).
 
   Returns: the summary dict (also ``OUT/summary.json``): ``attempts``, ``successes``,
   ``success_rate``, ``reasons``, ``per_scene``, ``seconds`` (wall), ``build_seconds`` and
@@ -291,11 +295,13 @@ def simulate(dataset, dump, scenes: Sequence[int], frames: Sequence[int],
     # per-attempt ticks; with --top-k the total is an upper bound, settled at the end
     total = sum(min(n, top_k) if top_k else n for n in num_rows.values())
     with tqdm(total=total, desc="simulate", unit="grasp", disable=not progress) as bar:
-      results = [simulate_scene(dataset, dump, s, frames, cfg, top_k, out, bar) for s in scenes]
+      results = [simulate_scene(dataset, dump, s, frames, cfg, top_k, out, bar, cache_dir)
+                 for s in scenes]
       bar.total = bar.n
   else:
     jobs = [_SceneJob(str(dataset.root), dataset.camera, str(dump), s, tuple(frames), cfg,
-                      int(top_k), None if out is None else str(out)) for s in scenes]
+                      int(top_k), None if out is None else str(out),
+                      None if cache_dir is None else str(cache_dir)) for s in scenes]
     with tqdm(total=len(jobs), desc="simulate", unit="scene", disable=not progress) as bar:
       results = engines.run_all(engine, _run_scene_job, jobs, bar)
   seconds = time.perf_counter() - start

@@ -35,6 +35,10 @@ from graspjax.sim import shapes
 from graspjax.sim.gripper import matrix_to_quat  # noqa: F401  (also used by callers of scene)
 
 
+APPROACHES = ("open", "grasp_width")
+"""Values of :attr:`SimConfig.approach`."""
+
+
 class SceneError(ValueError):
   """A scene cannot be built (the message names the file and what was expected)."""
 
@@ -64,6 +68,11 @@ class SimConfig:
     sectors, bands: segmentation of the concave families (see :mod:`graspjax.sim.shapes`).
     shapes: ``'auto'`` | ``'family'`` | ``'coacd'`` | ``'hull'`` (see
       :func:`graspjax.sim.shapes.model_pieces`).
+    approach: how the hand comes in (:mod:`graspjax.sim.attempt`): ``'open'`` (default,
+      as a parallel-jaw gripper does: the fingers open to the full width
+      :data:`graspjax.sim.gripper.OPEN_WIDTH` on the way in and at the grasp pose, then
+      close on the object) or ``'grasp_width'`` (the fingers already at the grasp's width,
+      the metric's boxes: any contact on the way or at the pose fails).
   """
 
   friction: float = 0.4
@@ -82,14 +91,18 @@ class SimConfig:
   sectors: int = 24
   bands: int = 6
   shapes: str = "auto"
+  approach: str = "open"
 
   def __post_init__(self):
     if self.shapes not in ("auto", "family", "coacd", "hull"):
       raise ValueError("SimConfig.shapes: expected auto | family | coacd | hull, got "
                        f"{self.shapes!r}")
+    if self.approach not in APPROACHES:
+      raise ValueError(f"SimConfig.approach: expected {' | '.join(APPROACHES)}, got "
+                       f"{self.approach!r}")
     for f in dataclasses.fields(self):
       v = getattr(self, f.name)
-      if f.name != "shapes" and not (v > 0):
+      if f.name not in ("shapes", "approach") and not (v > 0):
         raise ValueError(f"SimConfig.{f.name}: expected > 0, got {v!r}")
     if self.success_height > self.lift_height:
       raise ValueError(f"SimConfig.success_height ({self.success_height}) exceeds lift_height "
@@ -113,16 +126,21 @@ class ObjectModelInfo:
 _MODEL_INFO_CACHE: dict = {}
 
 
-def object_model_info(ply_path, cfg: SimConfig) -> ObjectModelInfo:
-  """Pieces and mass properties of ``models/XXX/nontextured.ply`` at ``cfg.density``
-  (cached per file and settings)."""
-  import trimesh  # noqa: PLC0415
+def object_model_info(ply_path, cfg: SimConfig, cache_dir=None) -> ObjectModelInfo:
+  """Pieces and mass properties of ``models/XXX/nontextured.ply`` at ``cfg.density``.
 
-  key = (str(Path(ply_path).resolve()), cfg.density, cfg.sectors, cfg.bands, cfg.shapes)
+  The mesh is :func:`graspjax.sim.shapes.load_mesh`'s (the ``textured.obj`` beside a
+  point-only ``.ply``); the result is cached in memory per file content (SHA-256) and
+  settings; ``cache_dir`` is the on-disk decomposition cache
+  (:func:`graspjax.sim.shapes.coacd_pieces`).
+  """
+  mesh, source = shapes.load_mesh(ply_path)
+  key = (shapes.file_digest(source), str(Path(ply_path).resolve().parent), cfg.density,
+         cfg.sectors, cfg.bands, cfg.shapes)
   if key in _MODEL_INFO_CACHE:
     return _MODEL_INFO_CACHE[key]
-  pieces = shapes.model_pieces(ply_path, cfg.shapes, sectors=cfg.sectors, bands=cfg.bands)
-  mesh = trimesh.load(str(ply_path), process=False, force="mesh")
+  pieces = shapes.model_pieces(ply_path, cfg.shapes, cache_dir=cache_dir, sectors=cfg.sectors,
+                               bands=cfg.bands)
   if getattr(mesh, "is_watertight", False) and abs(mesh.volume) > 1e-9:
     mesh.density = cfg.density
     mass = float(abs(mesh.mass))
@@ -237,13 +255,15 @@ class Scene:
     return np.array([self.data.qpos[a + 2] for a in self._object_qpos])
 
 
-def load_scene(dataset, scene: int, frame: int, cfg: SimConfig = SimConfig()) -> tuple:
+def load_scene(dataset, scene: int, frame: int, cfg: SimConfig = SimConfig(),
+               cache_dir=None) -> tuple:
   """Build the :class:`Scene` of ``scene`` with the objects at frame ``frame``'s poses.
 
   Args:
     dataset: :class:`graspjax.data.graspnet.GraspNetDataset` (its camera picks the poses).
     scene, frame: ids.
     cfg: :class:`SimConfig`.
+    cache_dir: on-disk decomposition cache (:func:`graspjax.sim.shapes.coacd_pieces`).
 
   Returns: ``(Scene, camera_to_world (4, 4) float64)`` where ``camera_to_world`` maps
   frame ``frame``'s camera frame to the world (table) frame.
@@ -261,7 +281,7 @@ def load_scene(dataset, scene: int, frame: int, cfg: SimConfig = SimConfig()) ->
     except DatasetError as e:
       raise SceneError(str(e)) from None
     try:
-      infos.append(object_model_info(paths.ply, cfg))
+      infos.append(object_model_info(paths.ply, cfg, cache_dir))
     except shapes.ShapeError as e:
       raise SceneError(str(e)) from None
   world = cam_to_world @ np.asarray(poses, np.float64)

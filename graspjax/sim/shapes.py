@@ -20,7 +20,15 @@ parameters:
 Chord errors of the segmented pieces are ``radius * (1 - cos(pi / sectors))`` (0.4 mm
 for a 5 cm mug with 24 sectors). Any other model (a real GraspNet-1Billion object, an
 unknown family) falls back to an approximate convex decomposition of its mesh with
-CoACD (``pip install coacd``), cached in memory per file.
+CoACD (``pip install coacd``), cached in memory and on disk (:func:`coacd_pieces`): one
+``.npz`` per decomposition under :func:`default_cache_dir`, keyed by the SHA-256 digest of
+the mesh file and the decomposition's settings, so an edited file misses the cache and a
+copy of the same file anywhere hits it.
+
+Which file is the mesh (:func:`load_mesh`): ``nontextured.ply``; when it holds points only
+(a vertex list without faces, as some GraspNet-1Billion ``nontextured.ply`` files are:
+the official toolkit reads them as point clouds), the ``textured.obj`` beside it, which
+GraspNet-1Billion ships in the same model frame.
 
 Pieces are in the model frame of ``models/XXX`` (the frame of ``nontextured.ply``,
 whose origin is the centre of mass): the family's canonical frame shifted by
@@ -30,9 +38,12 @@ whose origin is the centre of mass): the family's canonical frame shifted by
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
+import os
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -293,36 +304,160 @@ def family_pieces(family: str, prm: dict, vertices=None, sectors: int = 24,
   raise ShapeError(f"unknown object family {family!r}")
 
 
+DECOMPOSITION_FORMAT = 1
+"""Version of the on-disk decomposition files (part of their key: bump it when the stored
+pieces change meaning)."""
+
+CACHE_ENV = "GRASPJAX_DECOMPOSITION_CACHE"
+"""Environment variable naming the decomposition cache folder (see :func:`default_cache_dir`)."""
+
 _COACD_CACHE: dict = {}
 
 
-def coacd_pieces(vertices, faces, threshold: float = 0.05, seed: int = 0, key=None) -> list[Piece]:
-  """Approximate convex decomposition (CoACD) of a mesh, deterministic in ``seed``.
+def default_cache_dir() -> Path:
+  """Where decompositions are cached: ``$GRASPJAX_DECOMPOSITION_CACHE`` when set, else
+  ``$XDG_CACHE_HOME/graspjax/decompositions`` (``~/.cache/graspjax/decompositions``).
 
-  Args:
-    vertices: ``(N, 3)`` float, m; faces: ``(F, 3)`` int.
-    threshold: CoACD's concavity threshold (lower: more, finer pieces).
-    key: cache key (e.g. the file path); ``None`` disables the cache.
+  A user cache rather than the dataset folder: GraspNet-1Billion often lives on read-only
+  storage, and the key is the file's content, so one cache serves every copy of a model."""
+  env = os.environ.get(CACHE_ENV, "")
+  if env:
+    return Path(env)
+  base = os.environ.get("XDG_CACHE_HOME", "") or str(Path.home() / ".cache")
+  return Path(base) / "graspjax" / "decompositions"
 
-  Returns: list of mesh :class:`Piece`.
-  """
-  if key is not None and key in _COACD_CACHE:
-    return _COACD_CACHE[key]
+
+def file_digest(path) -> str:
+  """SHA-256 hex digest of a file's bytes."""
+  with open(path, "rb") as f:
+    return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _run_coacd(vertices, faces, threshold: float, seed: int) -> list[np.ndarray]:
+  """CoACD's convex parts of a mesh: a list of ``(K, 3)`` vertex arrays."""
   try:
     import coacd  # noqa: PLC0415
   except ImportError as e:
-    raise ShapeError(f"{key}: no family parameters for exact pieces, and CoACD (pip install "
-                     "coacd) is not installed for a convex decomposition") from e
+    raise ShapeError("no family parameters for exact pieces, and CoACD (pip install coacd) is "
+                     "not installed for a convex decomposition") from e
   coacd.set_log_level("error")
   mesh = coacd.Mesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int32))
   # a shallow tree search: CoACD's defaults take minutes per 10k-vertex mesh on 2 cores;
   # these settings took 37 s for a synthetic mug (24 pieces, IoU 0.87 with the solid)
   parts = coacd.run_coacd(mesh, threshold=threshold, preprocess_mode="auto", mcts_nodes=10,
                           mcts_iterations=50, mcts_max_depth=2, seed=seed)
-  out = [Piece("mesh", vertices=hull_vertices(np.asarray(v))) for v, _ in parts]
-  if key is not None:
-    _COACD_CACHE[key] = out
+  return [np.asarray(v, np.float64) for v, _ in parts]
+
+
+def decomposition_path(cache_dir, digest: str, threshold: float, seed: int) -> Path:
+  """``CACHE/<digest[:2]>/<digest>-t<threshold>-s<seed>-v<format>.npz``: the cache file of
+  one decomposition of the mesh file whose SHA-256 is ``digest``."""
+  return (Path(cache_dir) / digest[:2]
+          / f"{digest}-t{float(threshold):.6g}-s{int(seed)}-v{DECOMPOSITION_FORMAT}.npz")
+
+
+def _read_decomposition(path: Path) -> list[Piece] | None:
+  """The pieces stored at ``path``, or ``None`` when the file is missing or unreadable
+  (a cache miss: the decomposition is recomputed and the file rewritten)."""
+  if not path.is_file():
+    return None
+  try:
+    with np.load(path) as z:
+      n = int(z["count"])
+      return [Piece("mesh", vertices=np.asarray(z[f"piece_{k}"], np.float64)) for k in range(n)]
+  except (OSError, KeyError, ValueError):
+    return None
+
+
+def _write_decomposition(path: Path, pieces: list[Piece]) -> None:
+  from graspjax.io import atomic_open  # noqa: PLC0415
+
+  with atomic_open(path, "wb") as f:
+    np.savez(f, count=np.int64(len(pieces)),
+             **{f"piece_{k}": p.vertices for k, p in enumerate(pieces)})
+
+
+def coacd_pieces(vertices, faces, threshold: float = 0.05, seed: int = 0, key=None,
+                 digest: str | None = None, cache_dir=None,
+                 decomposer: Callable | None = None) -> list[Piece]:
+  """Approximate convex decomposition (CoACD) of a mesh, deterministic in ``seed``, cached.
+
+  Args:
+    vertices: ``(N, 3)`` float, m; faces: ``(F, 3)`` int.
+    threshold: CoACD's concavity threshold (lower: more, finer pieces).
+    key: the mesh file's path, for messages.
+    digest: SHA-256 of the mesh file (:func:`file_digest`): with it the result is cached in
+      memory and in ``cache_dir``; ``None`` disables both caches.
+    cache_dir: the on-disk cache folder (default :func:`default_cache_dir`); ``False`` keeps
+      the in-memory cache only.
+    decomposer: ``(vertices, faces, threshold, seed) -> list of (K, 3) vertex arrays``
+      (default CoACD); the cache stores its output as it is.
+
+  Returns: list of mesh :class:`Piece` (each the hull of one part, at most 400 vertices).
+
+  Raises: ShapeError naming ``key`` when CoACD is needed and not installed.
+  """
+  mem_key = None if digest is None else (digest, float(threshold), int(seed))
+  if mem_key is not None and mem_key in _COACD_CACHE:
+    return _COACD_CACHE[mem_key]
+  path = None
+  if digest is not None and cache_dir is not False:
+    path = decomposition_path(default_cache_dir() if cache_dir is None else cache_dir, digest,
+                              threshold, seed)
+    out = _read_decomposition(path)
+    if out is not None:
+      _COACD_CACHE[mem_key] = out
+      return out
+  run = _run_coacd if decomposer is None else decomposer
+  try:
+    parts = run(vertices, faces, threshold, seed)
+  except ShapeError as e:
+    raise ShapeError(f"{key}: {e}") from e
+  out = [Piece("mesh", vertices=hull_vertices(np.asarray(v, np.float64))) for v in parts]
+  if path is not None:
+    _write_decomposition(path, out)
+  if mem_key is not None:
+    _COACD_CACHE[mem_key] = out
   return out
+
+
+def load_mesh(ply_path):
+  """The surface mesh of a model: ``(trimesh.Trimesh, the file it was read from)``.
+
+  ``ply_path`` (``models/XXX/nontextured.ply``) when it holds a mesh; when it holds points
+  only (no faces), the ``textured.obj`` beside it.
+
+  Raises: ShapeError naming the file: missing, unreadable, or points only with no
+  ``textured.obj`` beside it (the message names the file it needs).
+  """
+  import trimesh  # noqa: PLC0415
+
+  ply_path = Path(ply_path)
+  if not ply_path.is_file():
+    raise ShapeError(f"{ply_path}: file does not exist (expected the model's mesh)")
+  try:
+    loaded = trimesh.load(str(ply_path), process=False)
+    if isinstance(loaded, trimesh.Scene):
+      loaded = trimesh.load(str(ply_path), process=False, force="mesh")
+  except Exception as e:  # noqa: BLE001
+    raise ShapeError(f"{ply_path}: cannot read the mesh ({e})") from e
+  faces = getattr(loaded, "faces", None)
+  if faces is not None and len(faces) > 0:
+    return loaded, ply_path
+  points = len(getattr(loaded, "vertices", ()))
+  obj = ply_path.parent / "textured.obj"
+  if not obj.is_file():
+    raise ShapeError(f"{ply_path}: {points} points and no faces; the simulator needs a mesh: "
+                     f"expected {obj} beside it")
+  try:
+    mesh = trimesh.load(str(obj), process=False, force="mesh", skip_materials=True)
+  except Exception as e:  # noqa: BLE001
+    raise ShapeError(f"{obj}: cannot read the mesh ({e}; needed because {ply_path.name} holds "
+                     "points only)") from e
+  if len(getattr(mesh, "faces", ())) == 0:
+    raise ShapeError(f"{obj}: no faces ({ply_path.name} holds points only, so the simulator "
+                     "needs this mesh)")
+  return mesh, obj
 
 
 def read_object_json(model_dir) -> dict | None:
@@ -336,32 +471,29 @@ def read_object_json(model_dir) -> dict | None:
     raise ShapeError(f"{path}: not valid JSON ({e})") from e
 
 
-def model_pieces(ply_path, method: str = "auto", **kw) -> list[Piece]:
+def model_pieces(ply_path, method: str = "auto", cache_dir=None, decomposer=None,
+                 **kw) -> list[Piece]:
   """Collision pieces of ``models/XXX`` in the model frame (the ``.ply``'s frame).
 
   Args:
-    ply_path: the model's ``nontextured.ply`` (its folder may hold ``object.json``).
+    ply_path: the model's ``nontextured.ply`` (its folder may hold ``object.json``; a
+      point-only file falls back to ``textured.obj``, :func:`load_mesh`).
     method: ``'auto'`` (family pieces when ``object.json`` names a known family, else
       CoACD), ``'family'``, ``'coacd'`` or ``'hull'`` (one convex hull: wrong for
       concave objects, for comparison only).
+    cache_dir, decomposer: of :func:`coacd_pieces` (the cache is keyed by the digest of
+      the mesh file read).
     kw: passed to :func:`family_pieces` (sectors, bands).
 
   Returns: list of :class:`Piece`.
 
   Raises: ShapeError naming the file when it cannot be read or decomposed.
   """
-  import trimesh  # noqa: PLC0415
-
   ply_path = Path(ply_path)
-  if not ply_path.is_file():
-    raise ShapeError(f"{ply_path}: file does not exist (expected the model's mesh)")
-  try:
-    mesh = trimesh.load(str(ply_path), process=False, force="mesh")
-  except Exception as e:  # noqa: BLE001
-    raise ShapeError(f"{ply_path}: cannot read the mesh ({e})") from e
+  mesh, source = load_mesh(ply_path)
   verts = np.asarray(mesh.vertices, np.float64)
   if len(verts) < 4:
-    raise ShapeError(f"{ply_path}: {len(verts)} vertices, expected a mesh")
+    raise ShapeError(f"{source}: {len(verts)} vertices, expected a mesh")
   info = read_object_json(ply_path.parent) if method in ("auto", "family") else None
   if info is not None:
     spec = info.get("spec", {})
@@ -376,10 +508,9 @@ def model_pieces(ply_path, method: str = "auto", **kw) -> list[Piece]:
     raise ShapeError(f"{ply_path.parent / 'object.json'}: missing (needed by method='family')")
   if method == "hull":
     return [Piece("mesh", vertices=hull_vertices(verts))]
-  faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), np.int64)
-  if len(faces) == 0:
-    raise ShapeError(f"{ply_path}: no faces (a convex decomposition needs a mesh)")
-  return coacd_pieces(verts, faces, key=str(ply_path.resolve()))
+  faces = np.asarray(mesh.faces, np.int64)
+  return coacd_pieces(verts, faces, key=str(source), digest=file_digest(source),
+                      cache_dir=cache_dir, decomposer=decomposer)
 
 
 # ---------------------------------------------------------------- membership

@@ -8,9 +8,13 @@ workdir finishes only what is missing. Each trial writes its resolved config
 
 The work goes through an engine (:mod:`graspjax.engines`) in waves: datasets (their
 builder spreads objects and scenes over the engine), then noisy copies and grasp tables,
-then every distinct training, then each trial's dump and evaluation. ``local`` runs all of
-it here, one stage after another; ``local:N`` and ``ray[:ADDRESS]`` run each wave's stages
-in parallel.
+then every distinct training, then every distinct dump, then every distinct evaluation;
+each trial then collects its results here. ``local`` runs all of it here, one stage after
+another; ``local:N`` and ``ray[:ADDRESS]`` run each wave's stages in parallel. Each stage
+asks the engine for what its kind declares (:meth:`Stage.resources` from the engine's
+:class:`graspjax.engines.Placement`: the accelerator for train and dump stages when the
+engine has one, e.g. ``--engine ray:auto,accelerator=gpu``; CPUs for the rest), and is
+named in the engine's errors as ``<kind> stage <key>``.
 """
 
 from __future__ import annotations
@@ -67,23 +71,40 @@ def run_stage(ctx: Context, stage: Stage) -> dict:
     result = stage.run(ctx)
     results_lib.write_json(d / "result.json", {**spec, "key": stage.key, "seconds": time.time() - t0,
                                                "environment": outputs_lib.environment(),
-                                               "result": result})
+                                               "code": keys_lib.code_version(), "result": result})
     return result
 
 
-def _run_stage_job(job: tuple[Context, Stage]) -> dict:
-  """Engine task: one stage (module level, so it pickles)."""
-  ctx, stage = job
+def _run_stage_job(job: tuple) -> dict:
+  """Engine task: one stage (module level, so it pickles).
+
+  ``job`` is ``(ctx, stage)`` or ``(ctx, stage, key, code)`` with the key and code version
+  the sweep computed: a worker whose graspjax computes another key (other code, e.g. an
+  older install on a cluster node) would write where the sweep never looks, so it fails
+  naming both versions instead."""
+  ctx, stage, *expected = job
+  if expected and stage.key != expected[0]:
+    raise SweepError(f"{stage.kind} stage {expected[0]}: this worker computes key {stage.key} "
+                     f"with graspjax {keys_lib.code_version()}, the sweep "
+                     f"{expected[1]}: run the same code on the workers (the ray engine's "
+                     f"package=upload ships this checkout)")
   if isinstance(ctx.backend, str):  # a backend spec: built in the worker
     ctx = dataclasses.replace(ctx, backend=load_backend(ctx.backend, progress=ctx.progress))
   return run_stage(ctx, stage)
 
 
-def _run_trial_job(job: tuple[Context, "TrialJob"]) -> dict:
-  ctx, trial = job
-  if isinstance(ctx.backend, str):
-    ctx = dataclasses.replace(ctx, backend=load_backend(ctx.backend, progress=ctx.progress))
-  return trial.run(ctx)
+def run_wave(engine: engines_lib.Engine, ctx: Context, stages: list[Stage]) -> list[dict]:
+  """Run ``stages`` (independent of each other) through ``engine``; their results in order.
+
+  Each stage asks for ``stage.resources(engine.placement)`` (an engine without a placement:
+  the default :class:`graspjax.engines.Placement`, CPUs only) and is named
+  ``<kind> stage <key>`` in the engine's errors; retries are the engine's default. A worker
+  that computes another key than this process fails (:func:`_run_stage_job`)."""
+  placement = getattr(engine, "placement", None) or engines_lib.Placement()
+  jobs = [(ctx, s, s.key, keys_lib.code_version()) for s in stages]
+  return engines_lib.run_all(engine, _run_stage_job, jobs,
+                             resources=[s.resources(placement) for s in stages],
+                             names=[f"{s.kind} stage {s.key}" for s in stages])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,12 +286,12 @@ class Sweep:
     todo = [j for j in jobs if j.cached() is None]
     if engine.workers != 1:  # parallel waves: shared inputs first, each distinct stage once
       remote = dataclasses.replace(ctx, backend=self.backend_spec) if self.backend_spec else ctx
-      for kinds in (("noisy", "tables"), ("train",)):
+      # CPU inputs, trainings (accelerator), dumps (accelerator), evaluations (CPU)
+      for kinds in (("noisy", "tables"), ("train",), ("dump",), ("evaluate",)):
         stages = [s for s in self.distinct(kinds) if not is_done(ctx, s)
                   and any(s.key in j.keys() for j in todo)]
-        engines_lib.run_all(engine, _run_stage_job, [(remote, s) for s in stages])
-      by_index = dict(engine.map(_run_trial_job, [(remote, j) for j in todo]))
-      done = {id(j): by_index[i] for i, j in enumerate(todo)}
+        run_wave(engine, remote, stages)
+      done = {id(j): j.run(ctx) for j in todo}  # every stage is done: reads and writes results
     else:
       done = {}
       with tqdm(total=len(jobs), desc=f"sweep {self.study.name}", unit="trial",

@@ -22,9 +22,14 @@ Every stage holds resolved config dataclasses (a TrainConfig, a DumpConfig, an
 EvalConfig, ...), not command-line strings, and calls the library in process through a
 *backend* (:class:`Library` by default; tests plug in a fake one with the same methods).
 Its :attr:`Stage.key` hashes its resolved config (JSON, every default included), the keys
-or digests of what it reads, and the code version (:mod:`graspjax.sweep.keys`), so a
-changed default, dataset, table or model makes a new stage instead of reusing a stale one.
-Identical stages are shared between trials and studies (the stage store).
+or digests of what it reads, and the declared :attr:`Stage.version` of its kind (the
+behaviour its outputs depend on), so a changed default, dataset, table, model or behaviour
+makes a new stage instead of reusing a stale one, while an edit that changes no output
+(a refactor, a docstring, another module) keeps every cached stage. Each kind's version is
+bumped in the change that alters what it writes for the same config and inputs;
+tests/test_stage_versions.py reruns a tiny trial of every kind against stored fingerprints
+and fails on an output change without a bump. Identical stages are shared between trials
+and studies (the stage store).
 """
 
 from __future__ import annotations
@@ -89,7 +94,17 @@ class Stage:
   digests), :meth:`run` and (optionally) :meth:`output`."""
 
   kind: ClassVar[str] = ""
-  code: ClassVar[str] = "graspjax"
+  version: ClassVar[int] = 1
+  """The version of the behaviour this kind's outputs depend on (it enters the key). Bump it
+  in the change that makes the stage write something else for the same config and inputs."""
+  accelerated: ClassVar[bool] = False
+  """Whether this kind runs a network and so takes the engine's accelerator (train, dump)."""
+
+  def resources(self, placement):
+    """What this stage asks its engine for (a :class:`graspjax.engines.Resources`), from the
+    engine's :class:`graspjax.engines.Placement`: ``placement.accelerated()`` for the kinds
+    that run a network (:attr:`accelerated`), ``placement.cpu()`` for the rest."""
+    return placement.accelerated() if self.accelerated else placement.cpu()
 
   def config(self) -> dict:
     raise NotImplementedError
@@ -104,8 +119,7 @@ class Stage:
   def spec(self) -> dict:
     """Everything the key hashes."""
     inputs = {k: (v.key if isinstance(v, Stage) else v) for k, v in self.inputs().items()}
-    return {"kind": self.kind, "config": self.config(), "inputs": inputs,
-            "code": keys_lib.code_version(self.code)}
+    return {"kind": self.kind, "config": self.config(), "inputs": inputs, "version": self.version}
 
   @property
   def key(self) -> str:
@@ -190,6 +204,7 @@ class TrainStage(Stage):
   time; they are not part of the key)."""
 
   kind: ClassVar[str] = "train"
+  accelerated: ClassVar[bool] = True
   dataset: DatasetRef
   tables: TablesStage | None
   train_config: Any  # graspjax.avn.trainer.TrainConfig (or a comparator's config)
@@ -238,6 +253,7 @@ class DumpStage(Stage):
   dump that reads one dataset."""
 
   kind: ClassVar[str] = "dump"
+  accelerated: ClassVar[bool] = True
   dataset: DatasetRef | NoisyStage
   splits: tuple[str, ...]
   dump_config: Any  # graspjax.inference.DumpConfig

@@ -1,1 +1,3 @@
-"""What every trainer shares: checkpoints (and the training loop)."""
+"""What every trainer shares: the one training loop (:mod:`graspjax.training.loop`), data
+parallelism over a ('data',) mesh (:mod:`graspjax.training.mesh`) and checkpoints
+(:mod:`graspjax.training.checkpoint`)."""

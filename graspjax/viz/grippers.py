@@ -1,7 +1,7 @@
 """Grippers drawn on images (cv2 lines) and as 3D meshes / GLB scenes (trimesh).
 
 Geometry is the official metric's parallel-jaw gripper (graspnetAPI
-``eval_utils.collision_detection``; GRASPNET.md step 5), in the gripper frame whose
+``eval_utils.collision_detection``; docs/metric.md, step 5), in the gripper frame whose
 axes are the columns of ``R`` = [approach, closing, height] and whose origin is the
 grasp translation ``t``:
 
@@ -191,6 +191,157 @@ def draw_grasps(image_rgb, rotation=None, translation=None, width=None, depth=No
       cv2.line(out, (int(round(p0[0])), int(round(p0[1]))),
                (int(round(p1[0])), int(round(p1[1]))), c, thickness, cv2.LINE_AA)
   return out
+
+
+PICTURE_TOP = 15
+"""Grasps a picture of predictions draws by default (the best, after the detector's NMS)."""
+
+PICTURE_MIN_WIDTH = 960
+"""A picture's frame is upscaled (by a whole factor) to at least this many pixels wide."""
+
+
+PICTURE_RANKED = 5
+"""How many of the drawn grasps carry their rank (1 = best) in a picture."""
+
+
+def score_range(scores) -> tuple[float, float]:
+  """The score span :func:`score_colors` maps to blue..red: ``(0, 1)`` when every score lies
+  in [0, 1], else the scores' ``(min, max)``."""
+  s = np.asarray(scores, np.float64).reshape(-1)
+  if not s.size or (s.min() >= 0 and s.max() <= 1):
+    return 0.0, 1.0
+  return float(s.min()), float(s.max())
+
+
+def picture_score_range(scores) -> tuple[float, float]:
+  """The colour bar's span for the drawn ``scores``: their ``(min, max)``, so the colours
+  separate the grasps drawn; equal scores fall back to :func:`score_range` (``(0, 1)`` for
+  scores in [0, 1], else ``(score - 1, score)``)."""
+  s = np.asarray(scores, np.float64).reshape(-1)
+  lo, hi = (float(s.min()), float(s.max())) if s.size else (0.0, 1.0)
+  if hi - lo > 1e-6 * max(1.0, abs(hi)):
+    return lo, hi
+  lo, hi = score_range(s)
+  return (lo, hi) if hi - lo > 0 else (hi - 1.0, hi)
+
+
+def upscale_frame(image_rgb, K,
+                  min_width: int = PICTURE_MIN_WIDTH) -> tuple[np.ndarray, np.ndarray, int]:
+  """``(image, K, factor)``: the frame enlarged by the smallest whole ``factor`` that makes
+  it at least ``min_width`` pixels wide (1 when it already is), and its intrinsics (pixel
+  centres kept: ``c' = factor * c + (factor - 1) / 2``)."""
+  import cv2  # noqa: PLC0415
+
+  img = np.asarray(image_rgb)
+  factor = max(1, -(-int(min_width) // img.shape[1]))
+  K = np.asarray(K, np.float64).reshape(3, 3).copy()
+  if factor == 1:
+    return img, K, 1
+  big = cv2.resize(img, (img.shape[1] * factor, img.shape[0] * factor),
+                   interpolation=cv2.INTER_CUBIC)
+  K[:2, :2] *= factor
+  K[:2, 2] = factor * K[:2, 2] + (factor - 1) / 2
+  return big, K, factor
+
+
+def _colour_bar(height: int, lo: float, hi: float, width: int = 130,
+                cmap: str = "jet") -> np.ndarray:
+  """A white panel ``(height, width, 3)`` holding a vertical colour bar from ``lo`` (bottom)
+  to ``hi`` (top) with five tick labels and the title "score"."""
+  import cv2  # noqa: PLC0415
+  import matplotlib  # noqa: PLC0415
+
+  panel = np.full((height, width, 3), 255, np.uint8)
+  top, bottom, x0, x1 = 44, height - 24, 14, 40
+  if bottom - top < 20:
+    return panel
+  t = np.linspace(1, 0, bottom - top)
+  bar = (matplotlib.colormaps[cmap](t)[:, :3] * 255).round().astype(np.uint8)
+  panel[top:bottom, x0:x1] = bar[:, None]
+  cv2.rectangle(panel, (x0, top), (x1 - 1, bottom - 1), (0, 0, 0), 1)
+  font = cv2.FONT_HERSHEY_SIMPLEX
+  cv2.putText(panel, "score", (x0 - 2, top - 16), font, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+  for k in range(5):
+    frac = k / 4
+    y = int(round(bottom - 1 - frac * (bottom - top - 1)))
+    cv2.line(panel, (x1, y), (x1 + 6, y), (0, 0, 0), 1)
+    cv2.putText(panel, f"{lo + frac * (hi - lo):.2f}", (x1 + 10, y + 6), font, 0.55, (0, 0, 0), 1,
+                cv2.LINE_AA)
+  return panel
+
+
+def grasp_picture(image_rgb, grasps, K, top: int = PICTURE_TOP, min_width: int = PICTURE_MIN_WIDTH,
+                  title: str = "") -> np.ndarray:
+  """A picture of predictions a person can read: the ``top`` best grasps on the upscaled frame,
+  a score colour bar and a legend.
+
+  The frame is enlarged to at least ``min_width`` pixels wide (:func:`upscale_frame`); each
+  gripper is drawn as its U shape (fingers, palm, approach stub; :func:`gripper_lines`) in
+  its score's colour over a dark outline, best on top; the :data:`PICTURE_RANKED` best carry
+  their rank (1 = best) at the palm. Right: the colour bar over the drawn scores
+  (:func:`picture_score_range`). Below: ``title``, then a legend line (how many grasps of how
+  many are drawn, what the colours and numbers mean).
+
+  Args:
+    image_rgb: uint8 ``(H, W, 3)`` RGB frame; K: its ``(3, 3)`` intrinsics.
+    grasps: ``(N, 17)`` GraspNet rows (or anything :func:`grasp_arrays` takes), e.g. the
+      output of the detector (already NMS-ed); the ``top`` highest scores are drawn.
+    top: how many to draw (0 draws none).
+
+  Returns: uint8 ``(H', W', 3)`` RGB, ``W' >= min_width + 130``.
+  """
+  import cv2  # noqa: PLC0415
+
+  img = np.asarray(image_rgb)
+  if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+    raise ValueError(f"grasp_picture: image_rgb must be uint8 (H, W, 3), got {img.dtype} "
+                     f"{img.shape}")
+  if top < 0:
+    raise ValueError(f"grasp_picture: top must be >= 0, got {top}")
+  g = grasp_arrays(grasps) if grasps is not None and len(np.asarray(grasps).reshape(-1)) else None
+  total = 0 if g is None else len(g["score"])
+  big, K_big, factor = upscale_frame(img, K, min_width)
+  out = np.ascontiguousarray(big.copy())
+  chosen = np.argsort(-g["score"], kind="stable")[:top] if total else np.zeros(0, int)
+  lo, hi = picture_score_range(g["score"][chosen]) if len(chosen) else (0.0, 1.0)
+  thickness = max(2, int(round(big.shape[1] / 480)))
+  if len(chosen):
+    sel = {k: v[chosen] for k, v in g.items()}
+    lines, visible = gripper_lines(rotation=sel["rotation"], translation=sel["translation"],
+                                   width=sel["width"], depth=sel["depth"], K=K_big)
+    s = (np.clip(sel["score"], lo, hi) - lo) / max(hi - lo, 1e-12)
+    colours = score_colors(s)
+    limit = 4 * max(out.shape[:2])
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for rank in range(len(chosen) - 1, -1, -1):  # worst first, best on top
+      c = tuple(int(x) for x in colours[rank])
+      for pass_colour, extra in (((20, 20, 20), 2), (c, 0)):
+        for seg in range(4):
+          if not visible[rank, seg]:
+            continue
+          p0, p1 = np.clip(lines[rank, seg], -limit, limit)
+          a, b = np.round(p0).astype(int), np.round(p1).astype(int)
+          cv2.line(out, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), pass_colour,
+                   thickness + extra, cv2.LINE_AA)
+      if rank < PICTURE_RANKED and visible[rank, 2]:
+        u, v = lines[rank, 2].mean(axis=0)
+        if 0 <= u < out.shape[1] and 0 <= v < out.shape[0]:
+          label, org = str(rank + 1), (int(u) + 4, int(v) - 4)
+          cv2.putText(out, label, org, font, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
+          cv2.putText(out, label, org, font, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+  panel = _colour_bar(out.shape[0], lo, hi)
+  canvas = np.concatenate([out, panel], axis=1)
+  legend = (f"{len(chosen)} best of {total} grasps"
+            + (f" (scores {g['score'].min():.2f}-{g['score'].max():.2f})" if total else "")
+            + f"; colour = score, numbers = rank of the {min(PICTURE_RANKED, len(chosen))} best"
+            + (f"; frame upscaled x{factor}" if factor > 1 else ""))
+  strip = np.full((34 if not title else 60, canvas.shape[1], 3), 255, np.uint8)
+  y = 22
+  if title:
+    cv2.putText(strip, title, (10, y), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+    y += 26
+  cv2.putText(strip, legend, (10, y), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (60, 60, 60), 1, cv2.LINE_AA)
+  return np.concatenate([canvas, strip], axis=0)
 
 
 # --------------------------------------------------------------------------- 3D meshes

@@ -182,8 +182,9 @@ window.addEventListener('load', function () {
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 24px auto; max-width: 1200px; color: #222; }
 figure { display: inline-block; margin: 8px; vertical-align: top; }
-figure img { width: 540px; max-width: 100%; border: 1px solid #ccc; }
-figcaption { font-size: 13px; color: #555; max-width: 560px; }
+figure { max-width: 100%; }
+figure img { min-width: 540px; max-width: 100%; border: 1px solid #ccc; }
+figcaption { font-size: 13px; color: #555; max-width: 1100px; }
 table { border-collapse: collapse; margin: 8px 0 16px; }
 th, td { border: 1px solid #bbb; padding: 4px 10px; text-align: right; }
 th:first-child, td:first-child { text-align: left; }

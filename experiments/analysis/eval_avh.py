@@ -1,6 +1,6 @@
 """Held-out AVH precision / recall at the top-k classes of a trained AVN, per test split.
 
-    python experiments/eval_avh.py RUN_DIR [--splits test_seen,test_similar,test_novel]
+    python -m experiments.analysis eval_avh RUN_DIR [--splits test_seen,test_similar,test_novel]
         [--dataset DIR] [--tables DIR] [--batches N] [--out avh_eval.json]
 
 Restores the run's latest checkpoint (``graspjax train`` workdir) and runs the same

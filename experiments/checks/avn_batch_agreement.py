@@ -1,6 +1,6 @@
-"""Does one batched AVN call give the per-frame AVHs bit for bit? (issue 16, the dump path)
+"""Does one batched AVN call give the per-frame AVHs bit for bit? (the dump path)
 
-  python experiments/avn_batch_agreement.py RUN DATASET [--camera realsense] [--scene 100] [--frames 4]
+  python experiments/checks/avn_batch_agreement.py RUN DATASET [--camera realsense] [--scene 100] [--frames 4]
 
 Runs the trained AVN of RUN on FRAMES frames of one scene, once per frame (what
 ``graspjax dump`` does) and once as one batch, and prints the largest difference.

@@ -1,6 +1,6 @@
 """Training curves from ``graspjax train`` workdirs: loss and held-out AVH precision@k.
 
-    python experiments/plot_training.py RUN_DIR [RUN_DIR ...] --out curves.png [--labels a,b]
+    python -m experiments.analysis plot_training RUN_DIR [RUN_DIR ...] --out curves.png [--labels a,b]
 
 Reads each ``RUN_DIR/metrics.jsonl`` (train and eval records, written by graspjax/avn/trainer.py),
 draws the training loss (left) and the held-out precision@1/5/10 with the chance level of

@@ -1,6 +1,6 @@
 """How many objects lie where the old 4:3 centre crop cannot see them?
 
-  python experiments/objects_outside_crop.py DATASET [--stride 16] [--network-wh 128,96]
+  python experiments/checks/objects_outside_crop.py DATASET [--stride 16] [--network-wh 128,96]
 
 For each camera, over the test scenes (ids >= 100) and every ``--stride``-th frame: the
 share of object centres (annotated poses, projected with the camera's K) that fall inside

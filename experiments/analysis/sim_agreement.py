@@ -1,5 +1,5 @@
 """Per-grasp agreement of simulated execution with the metric, for each method of a
-sim_rank.py run (issue 19 item 2).
+sim_rank run.
 
 For every method in ``SIM_RANK/sim_rank.json`` and each friction it simulated, crosses
 the simulated outcome of every grasp it attempted (the metric's top-k after NMS) with the
@@ -8,7 +8,7 @@ force closure at that friction or not). With ``--labels N`` it also simulates N 
 ground-truth label grasps per image (graspjax.sim.agreement.label_agreement) on the same
 scenes and frames. Writes OUT/sim_agreement.json and OUT/sim_agreement.md.
 
-  python experiments/sim_agreement.py --dataset /work/data/small --sim-rank runs/sim_rank_small_rs \
+  python -m experiments.analysis sim_agreement --dataset data/synthetic_small --sim-rank runs/sim_rank_small_rs \
     --labels 20 --out runs/sim_agreement_rs
 """
 
@@ -50,7 +50,7 @@ def main(argv=None) -> int:
 
   path = Path(args.sim_rank) / "sim_rank.json"
   if not path.is_file():
-    raise SystemExit(f"--sim-rank {args.sim_rank}: no sim_rank.json (run experiments/sim_rank.py)")
+    raise SystemExit(f"--sim-rank {args.sim_rank}: no sim_rank.json (run experiments/analysis/sim_rank.py)")
   report = json.loads(path.read_text())
   ds = GraspNetDataset(args.dataset, report["camera"])
   scenes, frames = report["scenes"], report["frames"]

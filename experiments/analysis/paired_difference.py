@@ -5,26 +5,26 @@ minus row B, both averaged over their seeds, with a paired bootstrap interval ov
 test scenes and frames they share (graspjax.sweep.results.difference_interval). Rows are
 values of one axis (``--axis``, default ``variant``); ``--pair A=B`` is repeatable.
 
-  python experiments/paired_difference.py runs/sweeps/frame_small --axis variant \\
+  python -m experiments.analysis paired_difference runs/sweeps/frame_small --axis variant \\
     --pair "AVN(RGB)+FAS, whole / frame depth (after)=AVN(RGB)+FAS, crop / network depth (before)"
 
 Several workdirs pool their trials (rows of sweeps run from different code versions, on the
 same test frames); ``--where KEY=VALUE`` keeps the trials with that label (e.g. one noise
 level of the noise study):
 
-  python experiments/paired_difference.py runs/noise_avn runs/noise_pointnet --axis modality \\
+  python -m experiments.analysis paired_difference runs/noise_avn runs/noise_pointnet --axis modality \\
     --where noise=0.01 --pair "rgb=Fang et al. (point cloud)"
 
 Each trial also carries the label ``workdir`` (its workdir's folder name), so the same trials
 run in two workdirs with different ``--set`` overrides pair by workdir:
 
-  python experiments/paired_difference.py runs/nd_rs runs/nd_rs_released --axis workdir \\
+  python -m experiments.analysis paired_difference runs/nd_rs runs/nd_rs_released --axis workdir \\
     --where model=iid --where where=fas --pair "nd_rs_released=nd_rs"
 
 ``--where-a`` / ``--where-b`` filter only row A's / row B's trials, for a row B that lives under
 other labels (the noise study's one clean trial is labelled model=iid):
 
-  python experiments/paired_difference.py runs/nd_rs --axis where --pair fas=clean \\
+  python -m experiments.analysis paired_difference runs/nd_rs --axis where --pair fas=clean \\
     --where-a model=z2 --where-b model=iid
 
 The interval above resamples test images only: it says how sure the difference is for these
@@ -32,7 +32,7 @@ trainings. ``--over-seeds`` adds each seed's own difference and an interval that
 the seeds too (graspjax.sweep.results.seed_difference_interval; rows A and B need the same
 seeds), for how much another set of trainings could move it:
 
-  python experiments/paired_difference.py runs/loss --axis loss --pair bce=focal --over-seeds
+  python -m experiments.analysis paired_difference runs/loss --axis loss --pair bce=focal --over-seeds
 
 ``--scenes 104-107,134-137,164-167`` keeps only those test scenes (ids and ranges; every
 split must keep one), e.g. the scenes a ``test_dataset`` added, to see whether a difference
@@ -46,7 +46,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from graspjax.sweep.results import difference_interval, seed_difference_interval  # noqa: E402
 

@@ -4,13 +4,13 @@ For each row of a sweep (the trials with the same value of ``--axis`` and camera
 over their seeds), the mean AP over seen / similar / novel and, from each trial's evaluate
 stage in the stage store, the share of the scored grasps (after the metric's NMS and top-50
 cut) that collide with the scene and that close on nothing. Several workdirs pool their
-trials, as experiments/paired_difference.py does.
+trials, as experiments/analysis/paired_difference.py does.
 
-  python experiments/outcomes.py runs/sweeps/main_small --axis method [--stages DIR]
+  python -m experiments.analysis outcomes runs/sweeps/main_small --axis method [--stages DIR]
 
 ``--axis`` may name several labels, comma-separated (``--axis model,where``): a row per
 combination of their values, joined by " / ". Each trial also carries the label ``workdir``
-(its workdir's folder name), as in experiments/paired_difference.py.
+(its workdir's folder name), as in experiments/analysis/paired_difference.py.
 
 ``--heldout`` adds the trainer's class precision@1 at labelled cells of held-out frames
 (the last ``test_seen`` eval of the trial's train stage, ``run/metrics.jsonl``), averaged

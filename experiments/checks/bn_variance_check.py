@@ -1,11 +1,11 @@
 """Does flax's one-pass BatchNorm variance explain the JAX-vs-PyTorch gradient gap at batch 2?
 
-  python experiments/bn_variance_check.py
+  python experiments/checks/bn_variance_check.py
 
 Runs experiments/benchmarks/train_torch.py's step comparison on the tiny preset at batch 2
 twice: with ``flax.linen.BatchNorm(use_fast_variance=True)`` (flax's default, E[x^2] -
 E[x]^2, used by graspjax.avn.network) and with the two-pass variance PyTorch computes. Prints the
-worst and median per-tensor relative gradient error of each against PyTorch. (Session 5:
+worst and median per-tensor relative gradient error of each against PyTorch. (Measured:
 2.44% / 0.33% both ways, so the variance formula is not the cause.)
 """
 
@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "experiments" / "benchmarks"))
 sys.path.insert(0, str(ROOT))
 

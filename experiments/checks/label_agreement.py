@@ -6,11 +6,11 @@ force closure, ``score > 0``, and ``--neg`` without it, ``score == -1``) and
 recomputes their friction coefficient with graspnetAPI's dex-net code
 (``eval_utils.get_grasp_score`` on the dataset's own ``textured.obj`` /
 ``textured.sdf``, the grasp built exactly as ``eval_utils.collision_detection`` builds
-it), in the separate graspnetAPI environment (``../shared/tools/graspnetapi-venv.sh``).
+it), in the separate graspnetAPI environment (``tools/graspnetapi-venv.sh``).
 Prints the per-object and overall agreement rate (the benchmark issue asks for
 >= 95%) and writes them as JSON.
 
-  python experiments/label_agreement.py data/synthetic_small --out experiments/results/label_agreement_small.json
+  python experiments/checks/label_agreement.py data/synthetic_small --out experiments/results/label_agreement_small.json
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
 
 
@@ -46,7 +46,7 @@ def main() -> int:
   root = Path(args.dataset)
   python = find_oracle_python()
   if python is None:
-    print("graspnetAPI environment not found: build it with ../shared/tools/graspnetapi-venv.sh "
+    print("graspnetAPI environment not found: build it with tools/graspnetapi-venv.sh "
           "(or set GRASPNETAPI_PYTHON)", file=sys.stderr)
     return 2
   label_files = sorted((root / "grasp_label").glob("*_labels.npz"))

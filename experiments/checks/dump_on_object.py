@@ -6,7 +6,7 @@ it up in the frame's segmentation (``label/FFFF.png``): an object pixel (label >
 the table / background. A detector whose grasps miss the objects shows up here before
 the metric calls them empty.
 
-  python experiments/dump_on_object.py data/synthetic_small DUMP [DUMP ...] --camera realsense
+  python experiments/checks/dump_on_object.py data/synthetic_small DUMP [DUMP ...] --camera realsense
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ AP comes from a `graspjax evaluate --out` folder or its summary.json, or a numbe
 (when not given) is computed here with graspjax.evaluation.scoring.score_dump on the same
 scenes and frames. An evaluate summary must cover the same scenes and frames.
 
-  python experiments/sim_rank.py --dataset /work/data/small --camera realsense --split test \
+  python -m experiments.analysis sim_rank --dataset data/synthetic_small --camera realsense --split test \
     --frames 16 --frame-stride 16 --top-k 10 --k 1,5,10 --friction 0.4,0.8 --out runs/sim_rank \
     --method 'AVN(RGB)+FAS' DUMP_AVN EVAL_AVN --method 'Random+FAS' DUMP_RANDOM EVAL_RANDOM ...
 
@@ -19,7 +19,7 @@ or, for every row of a study run by `graspjax sweep` (its results.json names eac
 dump and evaluate stages; the frames are the ones its evaluations scored; ``--study`` repeats
 for sweeps scored on the same frames):
 
-  python experiments/sim_rank.py --dataset /work/data/small --camera realsense --split test \
+  python -m experiments.analysis sim_rank --dataset data/synthetic_small --camera realsense --split test \
     --study runs/main_small --top-k 10 --out runs/sim_rank_small
 
 ``--where LABEL=VALUE`` (repeatable) keeps only the study trials with that label, e.g.
@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:
   sys.path.insert(0, str(REPO))
 

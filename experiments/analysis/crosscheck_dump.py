@@ -1,12 +1,12 @@
 """Score frames of a prediction dump with our evaluator and with graspnetAPI, and compare.
 
-graspnetAPI runs in its own environment (``../shared/tools/graspnetapi-venv.sh``): its
+graspnetAPI runs in its own environment (``tools/graspnetapi-venv.sh``): its
 ``eval_grasp`` (NMS, per-object top 50, collision with the full models and the table,
 dex-net force closure) and ``eval_scene``'s precision at k, on the same dump files that
 ``graspjax evaluate`` reads. Reports the grasps each side kept, the per-grasp agreement of
 the outcomes (collision / empty / friction coefficient) and both APs.
 
-  python experiments/crosscheck_dump.py DATASET DUMP --camera realsense --scene 100 --frames 0,32
+  python -m experiments.analysis crosscheck_dump DATASET DUMP --camera realsense --scene 100 --frames 0,32
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
@@ -45,7 +45,7 @@ def main(argv=None) -> int:
 
   python = find_oracle_python()
   if python is None:
-    print("graspnetAPI environment not found: build it with ../shared/tools/graspnetapi-venv.sh "
+    print("graspnetAPI environment not found: build it with tools/graspnetapi-venv.sh "
           "(or set GRASPNETAPI_PYTHON)", file=sys.stderr)
     return 2
   frames = [int(f) for f in args.frames.split(",") if f.strip()]
