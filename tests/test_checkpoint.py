@@ -457,3 +457,25 @@ def test_full_disk_during_an_async_save_is_one_line_naming_the_folder(tmp_path):
   assert "free some space" in lines[0]
   assert "Event loop is closed" not in proc.stderr, proc.stderr[-3000:]
   assert not proc.stderr.strip(), proc.stderr[-3000:]  # no traceback, no Orbax log line
+
+
+def test_a_predictor_needs_no_optimizer_state(tmp_path):
+  """``restore_for_inference`` (what predict and dump load) reads only the parameters and
+  batch statistics: a run whose optimizer files are gone still predicts."""
+  from test_train_common import tiny_config
+
+  from graspjax.avn import trainer
+
+  cfg = tiny_config("mesh_shape=[1]", "steps=2", "checkpoint_every=2", "log_every=1")
+  result = trainer.train(cfg, tmp_path / "run")
+  step_dir = tmp_path / "run" / "checkpoints" / "2" / "state"
+  removed = [p for p in step_dir.iterdir() if p.name.startswith("opt_state")]
+  assert removed, sorted(p.name for p in step_dir.iterdir())
+  for p in removed:
+    shutil.rmtree(p)
+  model = trainer.restore_for_inference(tmp_path / "run")
+  for name in ("params", "batch_stats"):
+    got, want = model.variables[name], getattr(result["state"], name)
+    assert jax.tree.structure(got) == jax.tree.structure(want)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+      np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

@@ -78,7 +78,7 @@ from graspjax.search import fas as fas_lib
 from graspjax.search import soft as soft_lib
 from graspjax.training import loop
 from graspjax.training import mesh as mesh_lib
-from graspjax.training.checkpoint import restore_on_first_device
+from graspjax.training.checkpoint import restore_on_first_device, restore_variables
 
 DIM_FIELDS: tuple[str, ...] = fas_lib.GripperDims._fields
 """The :class:`graspjax.search.fas.GripperDims` fields, in the order of the state's log-scales."""
@@ -548,6 +548,7 @@ def restore(workdir: str | os.PathLike, step: int | None = None) -> tuple[SoftFA
 def restore_for_inference(workdir: str | os.PathLike, step: int | None = None) -> train_lib.InferenceModel:
   """The run's AVN as :func:`graspjax.avn.trainer.restore_for_inference` gives an ordinary run's
   (its config is the :class:`graspjax.avn.trainer.TrainConfig` part)."""
-  config, state = restore(workdir, step)
-  variables = {"params": state.params, "batch_stats": state.batch_stats}
+  config = load_run_config(workdir)
+  abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
+  variables = restore_variables(Path(workdir) / "checkpoints", abstract, step)
   return train_lib.InferenceModel(base_config(config), variables)

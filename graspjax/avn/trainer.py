@@ -61,7 +61,7 @@ from graspjax.data import augment, pipeline
 from graspjax.data.pipeline import DeviceIterator, PipelineConfig
 from graspjax.training import loop
 from graspjax.training import mesh as mesh_lib
-from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
+from graspjax.training.checkpoint import restore_variables
 from graspjax.training.loop import NonFiniteLossError, summarise_steps  # noqa: F401 (re-exported)
 from graspjax.training.mesh import batch_sharding, state_shardings  # noqa: F401 (re-exported)
 
@@ -640,12 +640,7 @@ def restore_for_inference(workdir: str | os.PathLike, step: int | None = None) -
     return getattr(importlib.import_module(module), name)(workdir, step)
   config = load_run_config(workdir)
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
-  device = jax.local_devices()[0]
-  sharding = jax.sharding.SingleDeviceSharding(device)
-  shardings = jax.tree_util.tree_map(lambda _: sharding, abstract)
-  with Checkpointer(Path(workdir) / "checkpoints") as ckpt:
-    state = ckpt.restore(step, abstract_with_sharding(abstract, shardings))
-  return InferenceModel(config, {"params": state.params, "batch_stats": state.batch_stats})
+  return InferenceModel(config, restore_variables(Path(workdir) / "checkpoints", abstract, step))
 
 
 def count_parameters(tree) -> int:

@@ -51,7 +51,7 @@ from graspjax.planar.rectangles import (
 )
 from graspjax.training import loop
 from graspjax.training import mesh as mesh_lib
-from graspjax.training.checkpoint import restore_on_first_device
+from graspjax.training.checkpoint import restore_variables
 from graspjax.training.loop import NonFiniteLossError
 
 __all__ = ["GGCNNTrainConfig", "ChuTrainConfig", "train", "train_step", "make_predictor",
@@ -320,8 +320,7 @@ def restore(workdir: str | os.PathLike, step: int | None = None) -> tuple[Planar
   the first local device. Raises FileNotFoundError without config.json or checkpoint."""
   config = load_run_config(workdir)
   abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
-  state = restore_on_first_device(Path(workdir) / "checkpoints", abstract, step)
-  return config, {"params": state.params, "batch_stats": state.batch_stats}
+  return config, restore_variables(Path(workdir) / "checkpoints", abstract, step)
 
 
 def network_rects(variables: dict, rgb: jax.Array, depth: jax.Array, config: PlanarConfig) -> Rects:

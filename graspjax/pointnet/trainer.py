@@ -50,7 +50,7 @@ from graspjax.pointnet.model import PointNetConfig
 from graspjax.pointnet.targets import TargetConfig
 from graspjax.training import loop
 from graspjax.training import mesh as mesh_lib
-from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
+from graspjax.training.checkpoint import restore_variables
 
 
 @dataclasses.dataclass(frozen=True)
@@ -428,12 +428,6 @@ def load_run_config(workdir) -> PointNetTrainConfig:
   return config_lib.from_json(PointNetTrainConfig, path.read_text())
 
 
-def _abstract_state(config: PointNetTrainConfig):
-  abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
-  sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-  return abstract_with_sharding(abstract, jax.tree_util.tree_map(lambda _: sharding, abstract))
-
-
 def eval_batches(records: list[dict], batch_size: int, mesh) -> list[dict]:
   """The held-out records in global batches of ``batch_size`` on ``mesh`` (the last one
   padded by repeating its last record: a static batch size; that record weighs a little
@@ -504,9 +498,8 @@ def train(config: PointNetTrainConfig, workdir: str | os.PathLike, *, batches=No
 def restore(workdir, overrides=()) -> tuple[PointNetTrainConfig, dict]:
   """``(config with overrides applied, variables)`` of a run's newest checkpoint."""
   config = config_lib.apply_overrides(load_run_config(workdir), overrides)
-  with Checkpointer(Path(workdir) / "checkpoints") as ckpt:
-    state = ckpt.restore(None, _abstract_state(config))
-  return config, {"params": state.params, "batch_stats": state.batch_stats}
+  abstract = jax.eval_shape(functools.partial(init_state, config=config), jax.random.key(0))
+  return config, restore_variables(Path(workdir) / "checkpoints", abstract)
 
 
 def frame_points(depth: np.ndarray, K: np.ndarray, num_points: int, max_depth: float, seed: int):

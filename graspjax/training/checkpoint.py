@@ -605,3 +605,14 @@ def restore_on_first_device(directory, abstract: Any, step: int | None = None) -
     if isinstance(placed, dict):
       return ckpt.restore_params(step, placed)
     return ckpt.restore(step, placed)
+
+
+def restore_variables(directory, abstract_state: Any, step: int | None = None) -> dict:
+  """``{'params', 'batch_stats'}`` of the ``step`` (None: latest) checkpoint of ``directory``,
+  on the first local device: what a predictor needs, and nothing else is read (a damaged
+  optimizer state does not stop ``predict`` or ``dump``).
+
+  ``abstract_state``: the run's state as ``jax.eval_shape`` of its init gives it (any pytree
+  with ``params`` and ``batch_stats`` attributes)."""
+  return restore_on_first_device(directory, {"params": abstract_state.params,
+                                             "batch_stats": abstract_state.batch_stats}, step)
