@@ -36,6 +36,11 @@ from graspjax.training import loop
 
 KINDS = ["avn", "softfas", "pointnet", "ggcnn", "chu"]
 DATA_KINDS = {"pointnet", "ggcnn", "chu"}
+# the 4-device and kill/resume cases of the three costliest trainers to compile run with the
+# slow tests; the default run keeps the AVN's and GG-CNN's (the other trainers' own test files
+# still train, resume and restore them through the loop)
+HEAVY = {"softfas", "pointnet", "chu"}
+KINDS_HEAVY_SLOW = [pytest.param(k, marks=pytest.mark.slow) if k in HEAVY else k for k in KINDS]
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +148,7 @@ def uninterrupted(tmp_path_factory):
   return get
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", KINDS_HEAVY_SLOW)
 def test_four_devices_take_the_steps_of_one(kind, data, uninterrupted, tmp_path):
   _, one_work = uninterrupted(kind, data)
   config = make_config(kind, data, devices=4, steps=2)
@@ -162,7 +167,7 @@ def test_four_devices_take_the_steps_of_one(kind, data, uninterrupted, tmp_path)
   np.testing.assert_allclose(four[1], ones[1], rtol=5e-3)
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", KINDS_HEAVY_SLOW)
 def test_killed_and_restarted_ends_where_an_uninterrupted_run_ends(kind, data, uninterrupted, tmp_path):
   reference, _ = uninterrupted(kind, data)
   config = make_config(kind, data)
