@@ -139,6 +139,9 @@ class SoftFASTrainConfig(train_lib.TrainConfig):
   def validate(self) -> None:
     super().validate()
     err = config_lib.ConfigError
+    if self.bn_statistics != "global":
+      raise err(f"bn_statistics {self.bn_statistics!r}: the soft-FAS fine-tuning computes batch "
+                "statistics over the global batch only ('global')")
     s = self.softfas
     for name in ("weight_feasibility", "weight_quality", "weight_calibration"):
       if not getattr(s, name) >= 0:

@@ -78,6 +78,11 @@ class OptimConfig:
       paper's), 'cosine' (to 0 at ``TrainConfig.steps``) or 'constant'.
     decay_every, decay_factor: step schedule (paper 20k, 0.1).
     warmup_steps: linear warm-up from 0 (0 disables).
+    lr_scaling: how the peak learning rate follows the global batch ``B``: 'none' (the
+      same at every batch), 'linear' (``learning_rate * B / reference_batch``, Goyal et
+      al. 2017; with warm-up) or 'sqrt' (``learning_rate * sqrt(B / reference_batch)``,
+      the rule for Adam of Malladi et al. 2022). :func:`peak_learning_rate`.
+    reference_batch: the global batch ``learning_rate`` was set for (the paper's 16).
     b1, b2, eps: Adam.
     weight_decay: decoupled weight decay (AdamW) when > 0.
     grad_clip_norm: clip gradients to this global norm (0 disables).
@@ -88,6 +93,8 @@ class OptimConfig:
   decay_every: int = 20_000
   decay_factor: float = 0.1
   warmup_steps: int = 0
+  lr_scaling: Literal["none", "linear", "sqrt"] = "none"
+  reference_batch: int = 16
   b1: float = 0.9
   b2: float = 0.999
   eps: float = 1e-8
@@ -130,6 +137,10 @@ class TrainConfig:
     checkpoint_every: checkpoint every N steps (and at the end).
     keep_checkpoints: checkpoints kept.
     mesh_shape: shape of the ('data',) device mesh; -1 = every device.
+    bn_statistics: BatchNorm statistics in training: 'global' (over the global batch, so
+      every device count computes the same step) or 'device' (each device over its own
+      shard, as per-GPU BatchNorm in PyTorch DDP; ``shard_map``,
+      :func:`graspjax.training.mesh.per_device_value_and_grad`).
     init_from: torchvision ResNet weights (.safetensors/.npz) for the encoder ('' none).
     progress: show a tqdm bar (process 0).
   """
@@ -151,6 +162,7 @@ class TrainConfig:
   checkpoint_every: int = 2_000
   keep_checkpoints: int = 3
   mesh_shape: tuple[int, ...] = (-1,)
+  bn_statistics: Literal["global", "device"] = "global"
   init_from: str = ""
   progress: bool = True
 
@@ -174,6 +186,9 @@ class TrainConfig:
                 f"labels.num_views/num_angles ({self.labels.num_views}, {self.labels.num_angles})")
     if self.steps < 1 or self.log_every < 1 or self.checkpoint_every < 1:
       raise err("steps, log_every and checkpoint_every must be >= 1")
+    if self.bn_statistics not in ("global", "device"):
+      raise err(f"bn_statistics: expected 'global' or 'device', got {self.bn_statistics!r}")
+    check_lr_scaling(self.optim)
     if any(k < 1 or k > self.model.num_classes for k in self.eval_topk):
       raise err(f"eval_topk {self.eval_topk}: each k must be in [1, V*A={self.model.num_classes}]")
 
@@ -191,22 +206,41 @@ class TrainState:
   batch_stats: Any
 
 
+def check_lr_scaling(optim: OptimConfig) -> None:
+  """``ConfigError`` naming ``optim.lr_scaling`` / ``optim.reference_batch`` when invalid."""
+  if optim.lr_scaling not in ("none", "linear", "sqrt"):
+    raise config_lib.ConfigError(
+      f"optim.lr_scaling: expected 'none', 'linear' or 'sqrt', got {optim.lr_scaling!r}")
+  if optim.reference_batch < 1:
+    raise config_lib.ConfigError(f"optim.reference_batch: expected >= 1, got {optim.reference_batch}")
+
+
+def peak_learning_rate(optim: OptimConfig, batch_size: int) -> float:
+  """``optim.learning_rate`` scaled to the global ``batch_size`` by ``optim.lr_scaling``."""
+  check_lr_scaling(optim)
+  ratio = batch_size / optim.reference_batch
+  scale = {"none": 1.0, "linear": ratio, "sqrt": math.sqrt(ratio)}[optim.lr_scaling]
+  return float(optim.learning_rate) * scale
+
+
 def learning_rate_schedule(config: TrainConfig) -> optax.Schedule:
-  """The configured schedule ``step -> lr``."""
+  """The configured schedule ``step -> lr`` (peak: :func:`peak_learning_rate` of the
+  config's global batch ``config.data.batch_size``)."""
   o = config.optim
+  peak = peak_learning_rate(o, config.data.batch_size)
   if o.schedule == "step":
     main = optax.exponential_decay(
-      o.learning_rate, transition_steps=max(o.decay_every, 1), decay_rate=o.decay_factor, staircase=True
+      peak, transition_steps=max(o.decay_every, 1), decay_rate=o.decay_factor, staircase=True
     )
   elif o.schedule == "cosine":
-    main = optax.cosine_decay_schedule(o.learning_rate, max(config.steps - o.warmup_steps, 1))
+    main = optax.cosine_decay_schedule(peak, max(config.steps - o.warmup_steps, 1))
   elif o.schedule == "constant":
-    main = optax.constant_schedule(o.learning_rate)
+    main = optax.constant_schedule(peak)
   else:
     raise config_lib.ConfigError(f"optim.schedule: expected step|cosine|constant, got {o.schedule!r}")
   if o.warmup_steps <= 0:
     return main
-  warm = optax.linear_schedule(0.0, o.learning_rate, o.warmup_steps)
+  warm = optax.linear_schedule(0.0, peak, o.warmup_steps)
   return optax.join_schedules([warm, main], [o.warmup_steps])
 
 
@@ -264,8 +298,34 @@ def create_state(config: TrainConfig, mesh) -> tuple[TrainState, TrainState]:
 # ------------------------------------------------------------------------ the step
 
 
+def _loss_and_grads(state: TrainState, batch: dict, targets, mask, config: TrainConfig, mesh):
+  """``(loss, new batch_stats, grads)`` of the AVH loss, BatchNorm statistics as
+  ``config.bn_statistics`` says (the global batch, or each device's shard on ``mesh``)."""
+  streams = avn.model_inputs(batch, config.model)  # per-example network inputs, (B, H, W, C)
+
+  def loss_fn(params, batch_stats, streams, targets, mask):
+    logits, aux = avn.apply_streams({"params": params, "batch_stats": batch_stats}, streams,
+                                    config.model, train=True)
+    weight = jnp.sum(jnp.broadcast_to(mask, logits.shape)) if mask is not None else logits.size
+    return losses.avh_loss(logits, targets, config.loss, mask), weight, aux["batch_stats"]
+
+  if config.bn_statistics == "device":
+    if mesh is None:
+      raise ValueError("bn_statistics='device' needs the mesh (make_train_step passes it)")
+    (loss, batch_stats), grads = mesh_lib.per_device_value_and_grad(loss_fn, mesh)(
+      state.params, state.batch_stats, streams, targets, mask)
+    return loss, batch_stats, grads
+
+  def global_fn(params):
+    loss, _, batch_stats = loss_fn(params, state.batch_stats, streams, targets, mask)
+    return loss, batch_stats
+
+  (loss, batch_stats), grads = jax.value_and_grad(global_fn, has_aux=True)(state.params)
+  return loss, batch_stats, grads
+
+
 def train_step(state: TrainState, batch: dict, rng: jax.Array, config: TrainConfig,
-               tables: labels.GraspTable | None = None):
+               tables: labels.GraspTable | None = None, mesh=None):
   """One optimiser step (pure).
 
   Args:
@@ -277,6 +337,7 @@ def train_step(state: TrainState, batch: dict, rng: jax.Array, config: TrainConf
     config: the run config (static).
     tables: the device table store (fields ``(S, M, ...)``) when the batch carries
       ``table_index`` (``data.labels='store'``, :func:`load_label_tables`), else None.
+    mesh: the device mesh; needed by ``config.bn_statistics='device'`` only.
 
   Returns: ``(new_state, metrics)``, metrics a dict of float32 scalars: ``loss``,
   ``grad_norm``, ``learning_rate``, ``positive_fraction`` (of the targets).
@@ -285,14 +346,7 @@ def train_step(state: TrainState, batch: dict, rng: jax.Array, config: TrainConf
   batch = augment.apply(batch, config.data.image_wh)  # data.augment='device': crop + jitter here
   targets = labels.avh_from_batch(batch, config.labels, tables=tables)
   mask = mesh_lib.valid_mask(batch)
-
-  def loss_fn(params):
-    logits, aux = avn.apply(
-      {"params": params, "batch_stats": state.batch_stats}, batch, config.model, train=True
-    )
-    return losses.avh_loss(logits, targets, config.loss, mask), aux["batch_stats"]
-
-  (loss, batch_stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+  loss, batch_stats, grads = _loss_and_grads(state, batch, targets, mask, config, mesh)
   optimizer = make_optimizer(config)
   updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
   params = optax.apply_updates(state.params, updates)
@@ -313,8 +367,10 @@ def make_train_step(config: TrainConfig, shardings: TrainState):
   ``step(state, batch, rng, tables)``.
   """
 
+  mesh = jax.tree_util.tree_leaves(shardings)[0].mesh
+
   def step(state, batch, rng, tables=None):
-    return train_step(state, batch, jax.random.fold_in(rng, state.step), config, tables)
+    return train_step(state, batch, jax.random.fold_in(rng, state.step), config, tables, mesh)
 
   return jax.jit(step, donate_argnums=(0,), out_shardings=(shardings, None))
 

@@ -13,7 +13,7 @@ def register(sub) -> None:
     description="Expand a study config (experiments/configs/study_*.py[:arg]) into trials, "
     "run the missing stages in process, and write results.json/.csv/.md and plots/ in the "
     "workdir. Rerunning with the same workdir skips every finished stage and trial; a stage "
-    "reruns when its resolved config, its inputs or the code changed.")
+    "reruns when its resolved config, its inputs or its kind's declared version changed.")
   p.add_argument("study", help="study config file, e.g. experiments/configs/study_main.py:small")
   p.add_argument("--workdir", default=None, help="output folder (default runs/sweeps/<study name>)")
   p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

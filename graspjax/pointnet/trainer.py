@@ -136,11 +136,12 @@ def learning_rate_schedule(config: PointNetTrainConfig):
   o = config.optim
   if not config.lr_boundaries:
     return avn_train.learning_rate_schedule(config)
+  peak = avn_train.peak_learning_rate(o, config.data.batch_size)
   scales = {int(b): o.decay_factor for b in config.lr_boundaries}
-  main = optax.piecewise_constant_schedule(o.learning_rate, scales)
+  main = optax.piecewise_constant_schedule(peak, scales)
   if o.warmup_steps <= 0:
     return main
-  warm = optax.linear_schedule(0.0, o.learning_rate, o.warmup_steps)
+  warm = optax.linear_schedule(0.0, peak, o.warmup_steps)
   return optax.join_schedules([warm, main], [o.warmup_steps])
 
 

@@ -5,6 +5,8 @@ Every trainer runs data parallel over the devices of every process: the train st
 replicated over a 1-D ``('data',)`` mesh and each batch is split along its leading axis
 (``PartitionSpec('data')``); XLA inserts the gradient all-reduce, and batch statistics are
 over the global batch, so 1 device and N devices compute the same step.
+:func:`per_device_value_and_grad` is the other choice: each device's batch statistics over its
+own shard (``shard_map``), gradients and loss averaged over the global batch.
 """
 
 from __future__ import annotations
@@ -128,3 +130,40 @@ def valid_mask(batch: dict) -> jax.Array | None:
   if "valid" not in batch:
     return None
   return batch["valid"].astype(jnp.float32)[:, None, None, None]
+
+
+def per_device_value_and_grad(fn: Callable, mesh, axis: str = "data") -> Callable:
+  """``value_and_grad`` with each device computing on its own shard of the batch.
+
+  ``fn(params, replicated, *sharded) -> (loss, weight, aux)``: ``loss`` is a mean over
+  ``weight`` unmasked entries of the shard, ``replicated`` a pytree copied on every device
+  (for example batch-norm statistics), each of ``sharded`` a pytree split along its
+  leading axis. Inside ``fn`` every batch statistic (BatchNorm in train mode) is over the
+  device's shard alone: per-device batch norm, as in the paper's 8-GPU PyTorch setting
+  and flax's ImageNet example, instead of the global-batch statistics a plain ``jit``
+  over a sharded batch computes.
+
+  Returns ``g(params, replicated, *sharded) -> ((loss, aux), grads)``: ``loss`` and
+  ``grads`` are those of the weight-averaged loss over all devices, the mean over every
+  unmasked entry of the global batch (so with one device, or with statistics that do not
+  depend on the batch, they equal the global computation), and ``aux`` is the mean over
+  devices (``pmean``; running batch-norm averages stay replicated).
+  """
+  spec = PartitionSpec(axis)
+
+  def local(params, replicated, *sharded):
+    def objective(p):
+      loss, weight, aux = fn(p, replicated, *sharded)
+      total = jax.lax.psum(jnp.asarray(weight, jnp.float32), axis)
+      return loss * weight / jnp.maximum(total, 1.0), aux
+
+    (loss, aux), grads = jax.value_and_grad(objective, has_aux=True)(params)
+    return (jax.lax.psum(loss, axis), jax.lax.pmean(aux, axis)), jax.lax.psum(grads, axis)
+
+  def run(params, replicated, *sharded):
+    in_specs = (PartitionSpec(), PartitionSpec()) + (spec,) * len(sharded)
+    return jax.shard_map(local, mesh=mesh, in_specs=in_specs,
+                         out_specs=((PartitionSpec(), PartitionSpec()), PartitionSpec()),
+                         check_vma=False)(params, replicated, *sharded)
+
+  return run
