@@ -9,4 +9,4 @@ if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c 'import graspjax, pytest, 
   .venv/bin/pip install -q --upgrade pip
   .venv/bin/pip install -q -e ".[dev]"
 fi
-exec .venv/bin/python -m pytest -m "not slow" --timeout=900 -n auto "$@"
+exec .venv/bin/python -m pytest -m "not slow" --timeout=900 -n auto --dist worksteal "$@"
