@@ -439,3 +439,19 @@ def test_dump_agreement_crosses_a_simulated_dump_with_the_metric(box_setup):
     agreement.dump_agreement(ds, dump, tmp / "out", [0], [0, 1], 0.4)
   with pytest.raises(FileNotFoundError, match="no simulated frame"):
     agreement.dump_agreement(ds, dump, tmp / "missing", [0], [0], 0.4)
+
+
+@pytest.mark.parametrize("command, extra", [
+  ("simulate", ["--dump", "nodump"]),
+  ("simulate-ceiling", []),
+  ("simulate-protocol", ["--protocol", "single", "--source", "random"]),
+])
+def test_every_simulator_command_refuses_a_friction_that_is_not_positive(tmp_path, capsys, command, extra):
+  """One check (commands._common.sim_config) names the flag for all three commands, before
+  any dataset is read."""
+  argv = [command, "--dataset", str(tmp_path / "absent"), "--camera", "kinect", "--scenes", "0",
+          "--out", str(tmp_path / "out"), "--friction", "-0.1", *extra]
+  assert cli.main(argv) == 2
+  err = capsys.readouterr().err.strip()
+  assert err == f"graspjax {command}: --friction: expected > 0, got -0.1", err
+  assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())

@@ -182,3 +182,15 @@ def check_training_data(cfg) -> None:
                       f"{estimate / 2**30:.0f} GiB (a rough lower bound), more than {what} "
                       f"({limit / 2**30:.0f} GiB): lower "
                       f"data.batch_size (at most about {most})")
+
+
+def sim_config(friction: float, overrides=()):
+  """The simulator's :class:`graspjax.sim.scene.SimConfig` of ``--friction`` and ``--set``
+  overrides (the same for simulate, simulate-ceiling and simulate-protocol); a friction that
+  is not positive is refused naming the flag."""
+  from graspjax import config as config_lib
+  from graspjax.sim import scene as scene_lib
+
+  if not friction > 0:
+    raise ValueError(f"--friction: expected > 0, got {friction}")
+  return config_lib.apply_overrides(scene_lib.SimConfig(friction=friction), list(overrides))

@@ -42,21 +42,17 @@ def run(args) -> int:
   import json
   from pathlib import Path
 
-  from graspjax import config as config_lib
   from graspjax import outputs
   from graspjax.data.graspnet import GraspNetDataset
   from graspjax.evaluation import scoring
   from graspjax.io import atomic_write_text
   from graspjax.sim import ceiling
-  from graspjax.sim import scene as scene_lib
 
   _common.check_frame_args(args.frames, args.frame_stride)
   if args.per_frame < 1:
     raise ValueError(f"--per-frame: expected >= 1, got {args.per_frame}")
-  if not args.friction > 0:
-    raise ValueError(f"--friction: expected > 0, got {args.friction}")
   outputs.check_output_file(Path(args.out) / "ceiling.json", "--out", args.overwrite)
-  cfg = config_lib.apply_overrides(scene_lib.SimConfig(friction=args.friction), args.overrides)
+  cfg = _common.sim_config(args.friction, args.overrides)
   dataset = GraspNetDataset(args.dataset, args.camera)
   scenes = _common.select_scenes(dataset, args.split, args.scenes, args.allow_partial_split)
   frames = scoring.select_frames(dataset, scenes, args.frames, args.frame_stride)

@@ -57,10 +57,7 @@ def run_protocol(args) -> int:
   from graspjax.data.frames import parse_wh
   from graspjax.data.graspnet import GraspNetDataset
   from data_tools import sim_protocols as protocols
-  from graspjax.sim import scene as scene_lib
 
-  if not args.friction > 0:
-    raise ValueError(f"--friction: expected > 0, got {args.friction}")
   outputs.check_output_file(Path(args.out) / "protocol.json", "--out", args.overwrite)
   sim_sets = [o[len("sim."):] for o in args.overrides if o.startswith("sim.")]
   det_sets = [o[len("detector."):] for o in args.overrides if o.startswith("detector.")]
@@ -68,7 +65,7 @@ def run_protocol(args) -> int:
   cfg = config_lib.apply_overrides(protocols.ProtocolConfig(
     seed=args.seed, objects=args.objects, attempts=args.attempts,
     consecutive_failures=args.consecutive_failures, tries_per_drop=args.tries_per_drop), own)
-  sim_cfg = config_lib.apply_overrides(scene_lib.SimConfig(friction=args.friction), sim_sets)
+  sim_cfg = _common.sim_config(args.friction, sim_sets)
   dataset = GraspNetDataset(args.dataset, args.camera)
   scenes = _common.select_scenes(dataset, args.split, args.scenes, args.allow_partial_split)
   model_ids = _common.parse_scene_ids(args.model_ids) if args.model_ids else None
