@@ -17,6 +17,8 @@ from __future__ import annotations
 import importlib
 import json
 from pathlib import Path
+
+from etils import epath
 from typing import Any, Callable
 
 from graspjax import config as config_lib
@@ -83,7 +85,7 @@ def check_workdir(config: Any, workdir, allow_changed: bool = False) -> bool:
   ``PRESENTATION_FIELDS`` (unless ``allow_changed``: the run then continues with the new
   config).
   """
-  workdir = Path(workdir)
+  workdir = epath.Path(workdir)
   if workdir.exists() and not workdir.is_dir():
     raise ValueError(f"--workdir {workdir} is a file; expected a run folder")
   if not workdir.is_dir() or all(p.name == "environment.jsonl" for p in workdir.iterdir()):
@@ -100,9 +102,14 @@ def check_workdir(config: Any, workdir, allow_changed: bool = False) -> bool:
     raise ValueError(f"{path}: not readable JSON ({e}); the run cannot be continued") from e
   new = json.loads(config_lib.to_json(config))
   old_f, new_f = _flat(old), _flat(new)
-  if set(old_f) != set(new_f):
+  # a run saved before a field existed holds that field at its default (config.from_dict);
+  # fields it has that the config lacks, or a whole component it lacks, make it another kind
+  missing_parts = [k for k, v in new.items() if isinstance(v, dict) and k not in old]
+  if set(old_f) - set(new_f) or missing_parts:
     raise ValueError(f"{path}: that run has another kind of config (fields "
                      f"{sorted(set(old_f) ^ set(new_f))[:6]} differ); choose a new --workdir")
+  if set(new_f) - set(old_f):
+    old_f = _flat(json.loads(config_lib.to_json(config_lib.from_dict(type(config), old))))
   changed = sorted(k for k in new_f if old_f[k] != new_f[k] and k not in PRESENTATION_FIELDS)
   if changed and not allow_changed:
     shown = ", ".join(f"{k}: {old_f[k]!r} -> {new_f[k]!r}" for k in changed[:6])

@@ -215,3 +215,22 @@ def test_a_killed_start_is_a_new_run(registered, tmp_path):
 
 def failing_train(config, workdir):
   raise RuntimeError("boom")
+
+
+def test_a_run_saved_before_a_field_existed_continues_and_other_kinds_are_refused(tmp_path):
+  """A config.json without a field the config class gained since (say ``offset``) holds that
+  field at its default: the run continues. One with a field the class lacks, or without a
+  whole component (``data``), is another kind of run."""
+  run = tmp_path / "run"
+  run.mkdir()
+  full = json.loads(json.dumps(dataclasses.asdict(FakeConfig())))
+  (run / "config.json").write_text(json.dumps({k: v for k, v in full.items() if k != "offset"}))
+  assert models.check_workdir(FakeConfig(), run) is True
+  with pytest.raises(ValueError, match=r"offset: 0.05 -> 0.1"):
+    models.check_workdir(FakeConfig(offset=0.1), run)
+  (run / "config.json").write_text(json.dumps({**full, "retired": 1}))
+  with pytest.raises(ValueError, match="another kind of config"):
+    models.check_workdir(FakeConfig(), run)
+  (run / "config.json").write_text(json.dumps({k: v for k, v in full.items() if k != "data"}))
+  with pytest.raises(ValueError, match="another kind of config"):
+    models.check_workdir(FakeConfig(), run)
