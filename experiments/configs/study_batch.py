@@ -1,8 +1,8 @@
 """Large batches: AVN(RGB)+FAS trained at global batches 4x apart, at equal epochs.
 
-The small-scale recipe (``train_small.py``: batch 8, 1,500 steps, Adam lr 1e-3, 50 warm-up
-steps, cosine) against batch 32 for 375 steps (the same 12,000 training images), its
-learning rate scaled by the square-root rule from the reference batch 8
+The small-scale recipe (``train_small.py``: batch 8, 1,500 steps, Adam lr 1e-3 set for
+``optim.reference_batch=8``, 50 warm-up steps, cosine) against batch 32 for 375 steps (the same
+12,000 training images), its learning rate scaled by the square-root rule
 (``optim.lr_scaling=sqrt``: 2e-3) and the warm-up kept at the same fraction of training.
 
   graspjax sweep experiments/configs/study_batch.py:small
@@ -18,8 +18,7 @@ BATCHES = (("8", 8, 1500, 50, "none"), ("32, sqrt lr", 32, 375, 13, "sqrt"))
 
 def batch_value(label: str, batch: int, steps: int, warmup: int, rule: str) -> AxisValue:
   return AxisValue(label, (f"train.data.batch_size={batch}", f"train.steps={steps}",
-                           f"train.optim.warmup_steps={warmup}", f"train.optim.lr_scaling={rule}",
-                           "train.optim.reference_batch=8"))
+                           f"train.optim.warmup_steps={warmup}", f"train.optim.lr_scaling={rule}"))
 
 
 def get_config(scale: str = "small") -> StudyConfig:

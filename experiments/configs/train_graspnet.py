@@ -30,7 +30,8 @@ def get_config(arg: str = "realsense") -> TrainConfig:
                         split="train", batch_size=16, image_wh=(384, 288),
                         labels="store"),  # device-resident grasp tables; workers: the host's cores
     loss=LossConfig(kind="l2"),
-    optim=OptimConfig(learning_rate=1e-3, schedule="step", decay_every=20_000, decay_factor=0.1),
+    optim=OptimConfig(learning_rate=1e-3, reference_batch=16,
+                      schedule="step", decay_every=20_000, decay_factor=0.1),
     steps=60_000,
     log_every=100,
     eval_every=5_000,
