@@ -51,7 +51,7 @@ from graspjax import geometry
 from graspjax.io import atomic_write_bytes
 
 MARKERS = ".make_dataset"
-SPLIT_POOL = {"train": "train", "test_seen": "train", "test_similar": "similar",
+SPLIT_POOL = {"train": "train", "val": "train", "test_seen": "train", "test_similar": "similar",
               "test_novel": "novel"}
 _STEP_TAGS = {"layout": 1, "render": 2, "collision": 3, "grasp": 4}
 
@@ -402,6 +402,15 @@ def make_scene(out, cfg: DatasetConfig, seed: int, scene_id: int, pool, specs, p
 # --------------------------------------------------------------------------- driver
 
 
+def _only_more_scenes(have: dict, want: dict) -> bool:
+  """Whether ``want`` is ``have`` with more scenes in some splits and nothing else changed."""
+  if not isinstance(have, dict) or set(have) != set(want):
+    return False
+  counts = [k for k in want if k.endswith("_scenes")]
+  same = all(have[k] == want[k] for k in want if k not in counts)
+  return same and all(want[k] >= have[k] for k in counts) and have != want
+
+
 def _check_config(out: Path, cfg: DatasetConfig, seed: int) -> None:
   path = out / "dataset.json"
   want = {"config": config_lib.to_dict(cfg), "seed": int(seed)}
@@ -411,6 +420,12 @@ def _check_config(out: Path, cfg: DatasetConfig, seed: int) -> None:
       have_config = config_lib.to_dict(config_lib.from_dict(DatasetConfig, have.get("config", {})))
     except (config_lib.ConfigError, TypeError, ValueError):
       have_config = have.get("config")
+    if have.get("seed") == want["seed"] and _only_more_scenes(have_config, want["config"]):
+      # more scenes of a split (say validation scenes added to a preset): the scenes already
+      # written are the ones a fresh run writes (each is seeded by (seed, scene id)), the
+      # objects are shared; the run adds the new scenes
+      atomic_write_bytes(path, (json.dumps(want, indent=1) + "\n").encode())
+      return
     if have_config != want["config"] or have.get("seed") != want["seed"]:
       raise ValueError(
         f"{path}: this folder was made with a different config or seed "

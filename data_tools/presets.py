@@ -6,15 +6,16 @@ the scene layout, renderer, sensors and collision labels. Presets:
 
 * ``test``: the pytest fixture's dataset: 3 train objects, 2 scenes (train 0 and
   test_seen 100), 160x90 images, 16 grasp points per object.
-* ``tiny``: tests and the demo: one train scene plus one scene per test split,
-  320x180 images, 8 objects (4 train, 2 similar, 2 novel) with 32 grasp points.
+* ``tiny``: tests and the demo: one train scene, one validation scene and one scene per
+  test split, 320x180 images, 8 objects (4 train, 2 similar, 2 novel) with 32 grasp points.
 * ``small``: CPU experiments, GraspNet-like layouts (:data:`SMALL_SCENE`: 6-10 objects
   per scene spread towards the frame's edges): 16 train scenes (4,096 training images per
-  camera) and 4 scenes per test split, 32 objects (16 train, 8 similar, 8 novel) with 128 grasp points, 320x180 images
+  camera), 4 validation scenes and 4 scenes per test split, 32 objects (16 train, 8 similar, 8 novel) with 128 grasp points, 320x180 images
   (generation cost in experiments/RESULTS.md).
 * ``small_v1``: ``small`` as it was first defined (3-6 objects within 0.14 m of the
   table centre, 2 scenes per test split, ~37 min on 2 cores); earlier results name it.
-* ``standard``: accelerator studies: the full 190 scenes and 88 objects, 640x360.
+* ``standard``: accelerator studies: the full 190 scenes (90 train, 10 validation, 90 test)
+  and 88 objects, 640x360.
 
 Every preset keeps 256 frames per scene per camera (graspnetAPI hard-codes 256).
 Measured wall times and sizes are in experiments/RESULTS.md. Any field can be
@@ -32,7 +33,7 @@ from data_tools.scenes import SceneConfig
 from data_tools.sensors import SensorConfig
 from graspjax.label_grid import SPLITS
 
-_SPLITS = ("train", "test_seen", "test_similar", "test_novel")
+_SPLITS = ("train", "val", "test_seen", "test_similar", "test_novel")
 """The splits a dataset fills; field ``<split>_scenes`` of :class:`DatasetConfig` counts each."""
 
 
@@ -45,8 +46,10 @@ class DatasetConfig:
     num_train_objects / num_similar_objects / num_novel_objects: catalogue sizes
       (``data_tools.objects.object_catalog``): train objects appear in train and
       test_seen scenes, similar ones in test_similar, novel ones in test_novel.
-    train_scenes / test_seen_scenes / test_similar_scenes / test_novel_scenes: how
-      many scenes of each split; ids start at 0 / 100 / 130 / 160.
+    train_scenes / val_scenes / test_seen_scenes / test_similar_scenes /
+      test_novel_scenes: how many scenes of each split; ids start at 0 / 90 / 100 / 130 /
+      160 (:data:`graspjax.label_grid.SPLITS`). Validation scenes are new layouts of the
+      train objects.
     image_wh: (W, H) of every image (16:9; intrinsics scaled from 1280x720).
     cameras: which sensors to render.
     grasp_points: target number of grasp points per object for the grasp labels.
@@ -59,6 +62,7 @@ class DatasetConfig:
   num_similar_objects: int = 2
   num_novel_objects: int = 2
   train_scenes: int = 1
+  val_scenes: int = 0
   test_seen_scenes: int = 1
   test_similar_scenes: int = 1
   test_novel_scenes: int = 1
@@ -88,8 +92,9 @@ class DatasetConfig:
     for c in self.cameras:
       if c not in ("kinect", "realsense"):
         raise ValueError(f"DatasetConfig.cameras: expected 'kinect' and/or 'realsense', got {c!r}")
-    if (self.train_scenes or self.test_seen_scenes) and self.num_train_objects < 1:
-      raise ValueError("DatasetConfig.num_train_objects: train/test_seen scenes need >= 1 train object")
+    if (self.train_scenes or self.val_scenes or self.test_seen_scenes) and self.num_train_objects < 1:
+      raise ValueError("DatasetConfig.num_train_objects: train/val/test_seen scenes need >= 1 train "
+                       "object")
     if self.test_similar_scenes and self.num_similar_objects < 1:
       raise ValueError("DatasetConfig.num_similar_objects: test_similar scenes need >= 1 object")
     if self.test_novel_scenes and self.num_novel_objects < 1:
@@ -129,6 +134,7 @@ PRESETS: dict[str, DatasetConfig] = {
     num_train_objects=4,
     num_similar_objects=2,
     num_novel_objects=2,
+    val_scenes=1,
     grasp_points=32,
     scene=SceneConfig(num_objects=(1, 3)),
   ),
@@ -150,6 +156,7 @@ PRESETS: dict[str, DatasetConfig] = {
     num_similar_objects=8,  # 6-10 objects per scene need pools of 8+ (a scene caps at its pool)
     num_novel_objects=8,
     train_scenes=16,
+    val_scenes=4,
     test_seen_scenes=4,
     test_similar_scenes=4,
     test_novel_scenes=4,
@@ -162,7 +169,8 @@ PRESETS: dict[str, DatasetConfig] = {
     num_train_objects=60,
     num_similar_objects=14,
     num_novel_objects=14,
-    train_scenes=100,
+    train_scenes=90,
+    val_scenes=10,
     test_seen_scenes=30,
     test_similar_scenes=30,
     test_novel_scenes=30,

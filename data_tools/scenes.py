@@ -30,7 +30,7 @@ import dataclasses
 
 import numpy as np
 
-from graspjax.label_grid import SPLITS
+from graspjax.label_grid import SPLITS, UNION_SPLITS
 
 CAMERAS = ("kinect", "realsense")
 NUM_FRAMES = 256
@@ -41,7 +41,7 @@ def split_of_scene(scene_id: int) -> str:
   """Name of the official split that holds ``scene_id`` (0..189; see
   :data:`graspjax.label_grid.SPLITS`)."""
   for name, ids in SPLITS.items():
-    if name != "test" and scene_id in ids:
+    if name not in UNION_SPLITS and scene_id in ids:
       return name
   raise ValueError(f"scene id {scene_id} is outside the official split ranges 0..189")
 

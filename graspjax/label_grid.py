@@ -34,13 +34,22 @@ GRASP_HEIGHT = 0.02
 """Jaw thickness (m) of every GraspNet grasp (graspnetAPI's ``GRASP_HEIGHT``)."""
 
 SPLITS = {
-  "train": range(0, 100),
+  "train": range(0, 90),
+  "val": range(90, 100),
+  "trainval": range(0, 100),
   "test_seen": range(100, 130),
   "test_similar": range(130, 160),
   "test_novel": range(160, 190),
   "test": range(100, 190),
 }
-"""Scene ids of each split of GraspNet-1Billion."""
+"""Scene ids of each split. GraspNet-1Billion's official training split (scenes 0-99) is
+``trainval``: its last ten scenes, 90-99, are held out as ``val`` (new scenes of the seen
+objects, the training distribution) and ``train`` is the other 90. Trainers evaluate and
+studies choose settings on ``val``, never on the test scenes; the paper's configs train on
+``trainval``, all 100 scenes, as the paper did. ``test`` is the three test splits together."""
+
+UNION_SPLITS = ("trainval", "test")
+"""Splits that are unions of others (a scene's own split is never one of them)."""
 
 SPLIT_ALIASES = {"seen": "test_seen", "similar": "test_similar", "novel": "test_novel"}
 """Short names of the three test splits (as the paper's tables name them)."""

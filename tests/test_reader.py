@@ -42,7 +42,9 @@ def broken(root, tmp_path):
 
 def test_splits_and_scene_ids(ds, root):
   assert list(gn.SPLITS["test"]) == list(range(100, 190))
-  assert len(gn.SPLITS["train"]) == 100 and gn.SPLITS["test_novel"][0] == 160
+  assert len(gn.SPLITS["train"]) == 100 - 10 and gn.SPLITS["test_novel"][0] == 160
+  # the official training split is trainval; its last ten scenes are the validation split
+  assert list(gn.SPLITS["trainval"]) == list(range(100)) == list(gn.SPLITS["train"]) + list(gn.SPLITS["val"])
   assert ds.available_scene_ids() == list(SCENES)
   assert ds.scene_ids([101, 100]) == [101, 100]
   assert ds.scene_ids("test_seen", missing="skip") == list(SCENES)
@@ -51,7 +53,7 @@ def test_splits_and_scene_ids(ds, root):
   with pytest.raises(gn.DatasetError, match="scene_0005"):
     ds.scene_ids([100, 5])
   with pytest.raises(gn.DatasetError, match="unknown split"):
-    ds.scene_ids("val")
+    ds.scene_ids("validation")
   assert gn.split_scene_ids(root, "seen") == list(SCENES)
   assert gn.split_scene_ids(root, "novel") == [] and gn.split_scene_ids(root, "all") == list(SCENES)
   assert ds.frame_ids(100) == [0, 1, 2]

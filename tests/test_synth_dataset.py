@@ -181,6 +181,29 @@ def test_resume_rewrites_only_missing_work(root, tmp_path):
     md.make_dataset(copy, presets.get_preset("tiny"), seed=0, progress=False)
 
 
+def test_a_dataset_gains_scenes_of_a_split_and_nothing_else(root, tmp_path):
+  """A preset that adds scenes (validation scenes, say) extends an existing folder: the check
+  accepts it and records the new config; any other change, or fewer scenes, is refused."""
+  import dataclasses  # noqa: PLC0415
+
+  from graspjax import config as config_lib  # noqa: PLC0415
+
+  folder = tmp_path / "d"
+  folder.mkdir()
+  cfg = presets.get_preset("test")
+  (folder / "dataset.json").write_text((root / "dataset.json").read_text())
+  more = dataclasses.replace(cfg, val_scenes=1)
+  md._check_config(folder, more, 0)  # accepted, and recorded
+  assert json.loads((folder / "dataset.json").read_text())["config"] == config_lib.to_dict(more)
+  with pytest.raises(ValueError, match="different config"):
+    md._check_config(folder, cfg, 0)  # fewer scenes
+  with pytest.raises(ValueError, match="different config"):
+    md._check_config(folder, dataclasses.replace(more, grasp_points=17), 0)
+  with pytest.raises(ValueError, match="different config"):
+    md._check_config(folder, dataclasses.replace(more, val_scenes=2), 1)  # another seed
+  assert more.scene_ids() == [0, 90, 100] and presets.get_preset("small").scene_ids()[16:20] == [90, 91, 92, 93]
+
+
 def test_show_scene_writes_contact_sheet(root, tmp_path):
   from graspjax.cli import main
 

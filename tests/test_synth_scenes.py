@@ -33,7 +33,8 @@ def scene():
 
 
 def test_split_ids():
-  assert scenes.split_of_scene(0) == "train" and scenes.split_of_scene(99) == "train"
+  assert scenes.split_of_scene(0) == "train" and scenes.split_of_scene(89) == "train"
+  assert scenes.split_of_scene(90) == "val" and scenes.split_of_scene(99) == "val"
   assert scenes.split_of_scene(100) == "test_seen" and scenes.split_of_scene(130) == "test_similar"
   assert scenes.split_of_scene(189) == "test_novel"
   with pytest.raises(ValueError, match="190"):

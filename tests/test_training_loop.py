@@ -234,3 +234,29 @@ def test_the_cli_stops_on_a_nan_loss_with_status_3_and_leaves_nothing(tmp_path, 
   assert cli.main(argv + [a for o in sets for a in ("--set", o)]) == 3
   assert re.search(r"stopped: non-finite training loss .* at step [12] ", capsys.readouterr().err)
   assert not (tmp_path / "run").exists()  # failed before its first checkpoint: nothing left
+
+
+def test_held_out_evaluation_never_shares_scenes_with_training():
+  """eval_split must be disjoint from data.split (val against train, not against trainval),
+  for the AVN and the comparators' configs alike."""
+  from graspjax import config as config_lib  # noqa: PLC0415
+
+  check_held_out = loop.check_held_out
+  planar, pointnet, train = planar_trainer, pointnet_trainer, avn_trainer
+  check_held_out("train", "val")
+  check_held_out("trainval", "test_seen")
+  check_held_out("trainval", "")
+  for train_split, held_out in (("trainval", "val"), ("train", "train"), ("test", "seen")):
+    with pytest.raises(config_lib.ConfigError, match="shares scenes with data.split"):
+      check_held_out(train_split, held_out)
+  base = train.TrainConfig()
+  assert base.eval_split == "val" and base.data.split == "train"
+  base.validate()
+  with pytest.raises(config_lib.ConfigError, match="eval_split 'val' shares scenes"):
+    dataclasses.replace(base, data=dataclasses.replace(base.data, split="trainval")).validate()
+  g = planar.GGCNNTrainConfig()
+  with pytest.raises(config_lib.ConfigError, match="shares scenes"):
+    planar.validate(dataclasses.replace(g, data=dataclasses.replace(g.data, split="trainval")))
+  pc = pointnet.PointNetTrainConfig()
+  with pytest.raises(config_lib.ConfigError, match="shares scenes"):
+    dataclasses.replace(pc, eval_split="val", data=dataclasses.replace(pc.data, split="trainval")).validate()

@@ -27,7 +27,7 @@ def get_config(arg: str = "") -> ChuTrainConfig:
     steps=1500,
     log_every=20,
     eval_every=250,
-    eval_split="test_seen",
+    eval_split="val",
     eval_batches=16,
     checkpoint_every=250,
   )

@@ -29,7 +29,7 @@ def get_config(arg: str = "") -> GGCNNTrainConfig:
     steps=1000,
     log_every=20,
     eval_every=500,
-    eval_split="test_seen",
+    eval_split="val",
     eval_batches=16,
     checkpoint_every=500,
   )

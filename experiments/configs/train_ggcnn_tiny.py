@@ -28,7 +28,7 @@ def get_config(arg: str = "") -> GGCNNTrainConfig:
     steps=300,
     log_every=10,
     eval_every=100,
-    eval_split="test_seen",
+    eval_split="val",
     eval_batches=4,
     checkpoint_every=100,
   )

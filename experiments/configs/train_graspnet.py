@@ -6,7 +6,9 @@ Adam lr 1e-3 / 10 every 20k steps, 60k steps, batch 16, random crop + colour jit
 bf16 compute. ``train_graspnet.py:kinect`` or ``:realsense`` (default) picks the camera;
 ``train_graspnet_kinect.py`` / ``train_graspnet_realsense.py`` are the two fixed files.
 Data root: ``$GRASPNET_ROOT`` (default ``data/graspnet``) or ``--set data.dataset=...``.
-Meant for accelerators (bf16); on a CPU use ``--set model.dtype=float32``.
+Meant for accelerators (bf16); on a CPU use ``--set model.dtype=float32``. It trains on
+``trainval``, all 100 training scenes, as the paper did, with no held-out curve; to watch
+one, hold out the validation scenes: ``--set data.split=train --set eval_split=val``.
 """
 
 import os
@@ -27,7 +29,7 @@ def get_config(arg: str = "realsense") -> TrainConfig:
                     dtype="bfloat16", modality="rgb"),
     labels=LabelConfig(num_views=60, num_angles=6, grid=(72, 96)),
     data=PipelineConfig(dataset=os.environ.get("GRASPNET_ROOT", "data/graspnet"), camera=camera,
-                        split="train", batch_size=16, image_wh=(384, 288),
+                        split="trainval", batch_size=16, image_wh=(384, 288),
                         labels="store"),  # device-resident grasp tables; workers: the host's cores
     loss=LossConfig(kind="l2"),
     optim=OptimConfig(learning_rate=1e-3, reference_batch=16,
@@ -35,7 +37,7 @@ def get_config(arg: str = "realsense") -> TrainConfig:
     steps=60_000,
     log_every=100,
     eval_every=5_000,
-    eval_split="test_seen",
+    eval_split="",
     eval_batches=64,
     checkpoint_every=2_000,
     init_from=os.environ.get("GRASPJAX_RESNET50_WEIGHTS", ""),

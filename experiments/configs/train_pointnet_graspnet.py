@@ -9,6 +9,8 @@ lr x 0.1 at epochs 8, 12 and 16; flip + rotation augmentation. ToleranceNet is n
 ``$GRASPNET_ROOT`` (default ``data/graspnet``) or ``--set data.dataset=...``. The
 baseline trains with its ground-truth workspace crop (``remove_outlier``): ours does not by
 default; ``--set targets.crop=gt_workspace`` restores it (training only; labelled ground truth).
+Like the baseline it trains on all 100 training scenes (``trainval``), with no held-out loss;
+``--set data.split=train --set eval_split=val`` holds the validation scenes out.
 """
 
 import os
@@ -31,7 +33,7 @@ def get_config(arg: str = "realsense") -> PointNetTrainConfig:
     model=PointNetConfig(),
     targets=TargetConfig(augment=True),
     data=DataConfig(dataset=os.environ.get("GRASPNET_ROOT", "data/graspnet"), camera=camera,
-                    split="train", batch_size=2, workers=8, prefetch=8),
+                    split="trainval", batch_size=2, workers=8, prefetch=8),
     optim=OptimConfig(learning_rate=1e-3, reference_batch=2,
                       schedule="constant", decay_factor=0.1),
     lr_boundaries=tuple(e * STEPS_PER_EPOCH for e in (8, 12, 16)),
@@ -39,7 +41,7 @@ def get_config(arg: str = "realsense") -> PointNetTrainConfig:
     steps=18 * STEPS_PER_EPOCH,
     log_every=100,
     checkpoint_every=5_000,
-    eval_split="test_seen",
+    eval_split="",
     eval_frames=64,
     eval_every=10_000,
   )

@@ -37,7 +37,7 @@ def get_config(arg: str = "") -> PointNetTrainConfig:
     steps=6000,
     log_every=20,
     checkpoint_every=1000,
-    eval_split="test_seen",
+    eval_split="val",
     eval_frames=8,
     eval_every=1000,
   )

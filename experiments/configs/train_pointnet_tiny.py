@@ -39,7 +39,7 @@ def get_config(arg: str = "") -> PointNetTrainConfig:
     steps=200,
     log_every=10,
     checkpoint_every=100,
-    eval_split="test_seen",
+    eval_split="val",
     eval_frames=4,
     eval_every=100,
   )

@@ -30,7 +30,7 @@ def get_config(arg: str = "") -> TrainConfig:
     steps=300,
     log_every=10,
     eval_every=100,
-    eval_split="test_seen",
+    eval_split="val",
     eval_batches=8,
     checkpoint_every=100,
   )

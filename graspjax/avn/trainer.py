@@ -130,8 +130,9 @@ class TrainConfig:
     seed: model init and the step rng.
     log_every: metrics line every N steps (also where a NaN/inf loss is detected).
     eval_every: held-out evaluation every N steps (0 disables) and at the end.
-    eval_split: split of ``data.dataset`` evaluated ('' disables evaluation; any
-      non-empty value evaluates the held-out frames of the random source).
+    eval_split: split of ``data.dataset`` evaluated (default ``val``, the validation
+      scenes: never a test split; '' disables evaluation; any non-empty value evaluates the
+      held-out frames of the random source). It must share no scene with ``data.split``.
     eval_batches: cap on evaluated batches (0: the whole split).
     eval_topk: the k of precision@k / recall@k.
     checkpoint_every: checkpoint every N steps (and at the end).
@@ -156,7 +157,7 @@ class TrainConfig:
   seed: int = 0
   log_every: int = 50
   eval_every: int = 2_000
-  eval_split: str = "test_seen"
+  eval_split: str = "val"
   eval_batches: int = 0
   eval_topk: tuple[int, ...] = (1, 5, 10)
   checkpoint_every: int = 2_000
@@ -189,6 +190,8 @@ class TrainConfig:
     if self.bn_statistics not in ("global", "device"):
       raise err(f"bn_statistics: expected 'global' or 'device', got {self.bn_statistics!r}")
     check_lr_scaling(self.optim)
+    if self.source == "pipeline":
+      loop.check_held_out(self.data.split, self.eval_split)
     if any(k < 1 or k > self.model.num_classes for k in self.eval_topk):
       raise err(f"eval_topk {self.eval_topk}: each k must be in [1, V*A={self.model.num_classes}]")
 

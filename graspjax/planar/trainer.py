@@ -83,7 +83,7 @@ class GGCNNTrainConfig:
   seed: int = 0
   log_every: int = 20
   eval_every: int = 500
-  eval_split: str = "test_seen"
+  eval_split: str = "val"
   eval_batches: int = 8
   checkpoint_every: int = 500
   keep_checkpoints: int = 3
@@ -105,7 +105,7 @@ class ChuTrainConfig:
   seed: int = 0
   log_every: int = 20
   eval_every: int = 500
-  eval_split: str = "test_seen"
+  eval_split: str = "val"
   eval_batches: int = 8
   checkpoint_every: int = 500
   keep_checkpoints: int = 3
@@ -132,6 +132,7 @@ def validate(config: PlanarConfig) -> None:
     raise err("steps, log_every and checkpoint_every must be >= 1")
   if config.labels.max_rects < 1:
     raise err(f"labels.max_rects must be >= 1, got {config.labels.max_rects}")
+  loop.check_held_out(config.data.split, config.eval_split)
   if config.kind == "chu":
     chu.feature_shape(image_hw(config))
 

@@ -126,6 +126,7 @@ class PointNetTrainConfig:
       raise config_lib.ConfigError("steps, log_every and checkpoint_every must be >= 1")
     if self.data.batch_size < 1:
       raise config_lib.ConfigError("data.batch_size must be >= 1")
+    loop.check_held_out(self.data.split, self.eval_split)
 
 
 # ------------------------------------------------------------------- the optimiser

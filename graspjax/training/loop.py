@@ -46,7 +46,7 @@ from etils import epath
 from tqdm import tqdm
 
 from graspjax import config as config_lib
-from graspjax import outputs
+from graspjax import label_grid, outputs
 from graspjax.io import atomic_write_text
 from graspjax.training import mesh as mesh_lib
 from graspjax.training.checkpoint import Checkpointer, abstract_with_sharding
@@ -60,6 +60,20 @@ class NonFiniteLossError(FloatingPointError):
 
 
 # --------------------------------------------------------------------------- writing
+
+
+def check_held_out(train_split: str, eval_split: str) -> None:
+  """``ConfigError`` when the held-out ``eval_split`` shares scenes with the training
+  ``data.split`` (say ``trainval`` and ``val``): a held-out curve must not see training
+  scenes. Names outside :data:`graspjax.label_grid.SPLITS` are left to the reader."""
+  def scenes(name):
+    return set(label_grid.SPLITS.get(label_grid.SPLIT_ALIASES.get(name, name), ()))
+
+  if eval_split and scenes(train_split) & scenes(eval_split):
+    raise config_lib.ConfigError(
+      f"eval_split {eval_split!r} shares scenes with data.split {train_split!r}: evaluate on "
+      f"scenes the run does not train on (data.split=train with eval_split=val, or eval_split='')")
+
 
 
 def is_main_process() -> bool:
