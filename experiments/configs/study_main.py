@@ -29,9 +29,10 @@ def get_config(scale: str = "small") -> StudyConfig:
                 splits=("seen", "similar", "novel")),
     ),
     paper="Table I of the paper reports RGBD-Grasp (AVN on RGB + FAS) on GraspNet-1Billion "
-    "for both cameras, with AP falling from seen to similar to novel objects, above Fang et "
-    "al. (27.56 / 29.88 seen), Chu et al. (15.97 / 17.59) and GG-CNN (15.48 / 16.89). The paper has "
-    "no Random+FAS or GT-AVH rows. Random+FAS is the floor; the GT-AVH rows give FAS the "
-    "labelled orientations, unranked (binary) or ranked by friction. They are not AP upper "
-    "bounds: AP also scores the order of the grasps.",
+    "for both cameras (27.98 / 32.08 AP seen, RealSense / Kinect), with AP falling from seen to "
+    "similar to novel objects, above Fang et al. (27.56 / 29.88 seen), Chu et al. (15.97 / "
+    "17.59) and GG-CNN (15.48 / 16.89). Its Random row (orientations sampled at random, then "
+    "FAS: our Random+FAS) has 10.87 / 11.44 seen. The paper has no GT-AVH rows. Random+FAS is "
+    "the floor; the GT-AVH rows give FAS the labelled orientations, unranked (binary) or "
+    "ranked by friction. They are not AP upper bounds: AP also scores the order of the grasps.",
   )
