@@ -1,0 +1,267 @@
+"""The canonical studies of the results book, as one resumable queue at one commit.
+
+Every table of experiments/RESULTS.md comes from a study run by this queue: each entry is a
+command run in the repository root (a ``graspjax sweep`` of a study config, mostly) whose
+outputs are copied into ``experiments/results/<name>/`` beside a ``provenance.json``: the
+commit it ran at, the command, the machine, wall and CPU seconds. All entries of one commit
+share one stage store (``runs/book/<commit>/stages``), so a model trained for the main table
+serves the cross-camera and noise tables, and nothing computed at another commit is reused:
+every table of a commit is computed from scratch at that commit.
+
+  python -m experiments.book status          # which entries are done at HEAD
+  python -m experiments.book queue           # run what is missing, in order (resumable)
+  python -m experiments.book queue --only main_small --engine local:2
+
+An entry is done when its provenance names the current commit; a killed queue resumes at
+the entry it was running (and inside it at the first unfinished stage). The tree must be
+clean (``git status`` without modified tracked files): a number in the book names a commit
+anyone can check out.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "experiments" / "results"
+RUNS = Path("runs") / "book"
+
+EVAL_SETS = ("--set", "frames=16", "--set", "frame_stride=16")
+"""Test images of every canonical table: 16 frames of each test scene, spread over its 256
+camera poses (192 images per split and camera on ``small``)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Entry:
+  """One canonical run.
+
+  Attributes:
+    name: its results folder, ``experiments/results/<name>/`` (named by study).
+    argv: the command (``{workdir}`` and ``{stages}`` are filled in), run in the repository root.
+    outputs: files or folders of the workdir copied into the results folder (a trailing
+      ``?``: copied when present).
+    claim: what it measures, in a few words (the book's sections refer to it).
+  """
+
+  name: str
+  argv: tuple[str, ...]
+  outputs: tuple[str, ...]
+  claim: str
+
+
+def sweep(name: str, study: str, claim: str, *sets: str) -> Entry:
+  """A ``graspjax sweep`` entry of ``study`` (``experiments/configs/study_X.py:SCALE``)."""
+  argv = ("graspjax", "sweep", study, "--workdir", "{workdir}", "--stages", "{stages}", "--quiet",
+          *EVAL_SETS, *sets)
+  return Entry(name, argv, ("results.json", "results.csv", "results.md", "plots?"), claim)
+
+
+ENTRIES: tuple[Entry, ...] = (
+  sweep("main_small", "experiments/configs/study_main.py:small",
+        "Table I: the AVN against the comparators, Random and ground-truth AVHs, both cameras"),
+  sweep("cross_small", "experiments/configs/study_cross.py:small",
+        "cross-camera: train on one camera, test on each"),
+  sweep("noise_small", "experiments/configs/study_noise.py:small",
+        "depth noise: RGB, depth and RGB-D inputs and Fang et al. under Gaussian noise"),
+  sweep("ablation_loss_small", "experiments/configs/study_ablation_loss.py:small",
+        "the AVH loss: L2 (paper), BCE, focal"),
+  sweep("ablation_views_angles_small", "experiments/configs/study_ablation_views_angles.py:small",
+        "views x angles of the AVH"),
+  sweep("ablation_friction_small", "experiments/configs/study_ablation_friction.py:small",
+        "the label friction threshold"),
+  sweep("ablation_visibility_small", "experiments/configs/study_ablation_visibility.py:small",
+        "the label visibility filter"),
+  sweep("ablation_encoder_small", "experiments/configs/study_ablation_encoder.py:small",
+        "encoder depth"),
+  sweep("ablation_fas_small", "experiments/configs/study_ablation_fas.py:small",
+        "the FAS search grid"),
+  sweep("occlusion_small", "experiments/configs/study_occlusion.py:small",
+        "occlusion-aware FAS"),
+  sweep("batch_small", "experiments/configs/study_batch.py:small",
+        "global batch 8 against 32 at equal training images, square-root learning-rate rule"),
+)
+"""The canonical entries, in the order the queue runs them (the paper's claims first)."""
+
+
+def entry(name: str) -> Entry:
+  found = [e for e in ENTRIES if e.name == name]
+  if not found:
+    raise KeyError(f"no canonical entry {name!r}; entries: {', '.join(e.name for e in ENTRIES)}")
+  return found[0]
+
+
+# ------------------------------------------------------------------------ provenance
+
+
+def git(*args: str) -> str:
+  return subprocess.run(["git", *args], cwd=ROOT, check=True, capture_output=True,
+                        text=True).stdout.strip()
+
+
+def head_commit() -> str:
+  return git("rev-parse", "HEAD")
+
+
+def tree_is_clean() -> bool:
+  """No modified tracked file (untracked run folders and datasets do not count)."""
+  return git("status", "--porcelain", "--untracked-files=no") == ""
+
+
+def machine() -> dict:
+  """The machine a run took its seconds on (CPU model, cores, memory, accelerators)."""
+  cpu = platform.processor() or ""
+  try:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+      if line.startswith("model name"):
+        cpu = line.split(":", 1)[1].strip()
+        break
+  except OSError:
+    pass
+  try:
+    mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+  except (ValueError, OSError, AttributeError):
+    mem = float("nan")
+  gpus = shutil.which("nvidia-smi") is not None
+  return {"cpu": cpu, "cores": os.cpu_count(), "memory_gib": round(mem, 1),
+          "accelerator": "nvidia (see nvidia-smi)" if gpus else "none", "python": platform.python_version()}
+
+
+def provenance_path(name: str) -> Path:
+  return RESULTS / name / "provenance.json"
+
+
+def read_provenance(name: str) -> dict | None:
+  path = provenance_path(name)
+  if not path.is_file():
+    return None
+  try:
+    return json.loads(path.read_text())
+  except json.JSONDecodeError as e:
+    raise ValueError(f"{path}: not readable JSON ({e}); delete it to rerun the entry") from e
+
+
+def state(e: Entry, commit: str) -> str:
+  """'done' (at ``commit``), 'stale' (done at another commit) or 'missing'."""
+  prov = read_provenance(e.name)
+  if prov is None:
+    return "missing"
+  return "done" if prov.get("commit") == commit else "stale"
+
+
+# ------------------------------------------------------------------------------ runs
+
+
+def workdirs(commit: str, e: Entry) -> tuple[Path, Path]:
+  base = RUNS / commit[:12]
+  return base / e.name, base / "stages"
+
+
+def _fill(argv, workdir, stages) -> list[str]:
+  return [str(a).replace("{workdir}", str(workdir)).replace("{stages}", str(stages)) for a in argv]
+
+
+def command(e: Entry, commit: str) -> list[str]:
+  workdir, stages = workdirs(commit, e)
+  argv = _fill(e.argv, workdir, stages)
+  if argv[0] == "graspjax":  # the environment's entry point, not whatever is on PATH
+    argv = [sys.executable, "-m", "graspjax.cli", *argv[1:]]
+  return argv
+
+
+def publish(e: Entry, workdir: Path, record: dict) -> Path:
+  """Copy the entry's outputs and its provenance into experiments/results/<name>/, replacing
+  an earlier one only once the new folder is complete (written beside it, then renamed)."""
+  dest = RESULTS / e.name
+  dest.parent.mkdir(parents=True, exist_ok=True)
+  tmp = Path(tempfile.mkdtemp(prefix=f".{e.name}.", dir=dest.parent))
+  try:
+    for out in e.outputs:
+      optional, out = out.endswith("?"), out.rstrip("?")
+      src = ROOT / workdir / out
+      if optional and not src.exists():
+        continue
+      if src.is_dir():
+        shutil.copytree(src, tmp / out)
+      elif src.is_file():
+        shutil.copy2(src, tmp / out)
+      else:
+        raise FileNotFoundError(f"{src}: the entry {e.name!r} finished without writing {out}")
+    (tmp / "provenance.json").write_text(json.dumps(record, indent=1) + "\n")
+    old = None
+    if dest.exists():
+      old = dest.with_name(f".{e.name}.old")
+      shutil.rmtree(old, ignore_errors=True)
+      dest.rename(old)
+    tmp.rename(dest)
+    if old is not None:
+      shutil.rmtree(old, ignore_errors=True)
+  except BaseException:
+    shutil.rmtree(tmp, ignore_errors=True)
+    raise
+  return dest
+
+
+def run_entry(e: Entry, commit: str, log=print) -> dict:
+  """Run one entry to completion and publish it; returns its provenance record."""
+  workdir, _ = workdirs(commit, e)
+  argv = command(e, commit)
+  log(f"[book] {e.name}: {' '.join(argv[2:] if argv[0] == sys.executable else argv)}")
+  before = resource.getrusage(resource.RUSAGE_CHILDREN)
+  start, started = time.time(), time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+  proc = subprocess.run(argv, cwd=ROOT)
+  after = resource.getrusage(resource.RUSAGE_CHILDREN)
+  if proc.returncode != 0:
+    raise RuntimeError(f"{e.name}: the command exited with {proc.returncode}; rerun the queue to "
+                       f"resume it (finished stages are kept in {workdir.parent / 'stages'})")
+  record = {
+    "name": e.name, "claim": e.claim, "commit": commit,
+    "command": " ".join(_fill(e.argv, f"runs/book/{commit[:12]}/{e.name}",
+                              f"runs/book/{commit[:12]}/stages")),
+    "started": started, "wall_s": round(time.time() - start, 1),
+    "cpu_s": round((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), 1),
+    "machine": machine(),
+    "note": "wall and CPU seconds of this entry alone; stages it found already done in the "
+            "commit's store (trained by an earlier entry) cost nothing here",
+  }
+  publish(e, workdir, record)
+  log(f"[book] {e.name}: done in {record['wall_s']:.0f} s wall, {record['cpu_s']:.0f} CPU-s")
+  return record
+
+
+def run_queue(only=(), allow_dirty: bool = False, engine: str = "", log=print) -> int:
+  if not tree_is_clean() and not allow_dirty:
+    log("[book] the tree has modified tracked files: commit them first (the book names the "
+        "commit its numbers come from), or pass --allow-dirty for a trial run")
+    return 2
+  commit = head_commit()
+  todo = [entry(n) for n in only] if only else [e for e in ENTRIES if state(e, commit) != "done"]
+  for e in todo:
+    if engine:
+      e = dataclasses.replace(e, argv=(*e.argv, "--engine", engine))
+    run_entry(e, commit, log)
+  log(f"[book] {len(todo)} entr{'y' if len(todo) == 1 else 'ies'} run at {commit[:12]}")
+  return 0
+
+
+def status_lines(commit: str | None = None) -> list[str]:
+  commit = commit or head_commit()
+  lines = [f"HEAD {commit[:12]}{'' if tree_is_clean() else ' (modified tracked files)'}"]
+  for e in ENTRIES:
+    prov = read_provenance(e.name)
+    s = state(e, commit)
+    extra = ""
+    if prov is not None:
+      extra = f"  commit {prov.get('commit', '?')[:12]}, {prov.get('wall_s', 0):.0f} s wall, " \
+              f"{prov.get('cpu_s', 0):.0f} CPU-s"
+    lines.append(f"  {s:<8} {e.name:<30}{extra}")
+  return lines
