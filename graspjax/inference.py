@@ -6,6 +6,7 @@
   overrides;
 * :func:`load_model`: the trained AVN of a ``graspjax train`` workdir;
 * :func:`predict_frame`: grasps ``(N, 17)`` of one checked frame;
+* :func:`read_frame`: one checked full-resolution frame of a dataset;
 * :func:`dump`: every selected frame of a dataset -> ``OUT/scene_XXXX/<camera>/NNNN.npy``
   (resumable; frames are read ahead in a thread while the detector runs; ``N`` frames go
   through one jitted call, the AVN and the detector fused for ``avn``: :func:`avn_detect`).
@@ -29,20 +30,31 @@ frame of the original image either way.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import json
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Iterator, Sequence
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+from tqdm import tqdm
 
 from graspjax import config as config_lib
 from graspjax import grasps as grasps_lib
+from graspjax import outputs
+from graspjax import registry as models
 from graspjax.avn import labels as labels_lib
+from graspjax.avn import losses
+from graspjax.avn import network as avn
+from graspjax.avn import trainer as avn_trainer
 from graspjax.data import frames as frames_lib
+from graspjax.data import tables as tables_lib
 from graspjax.data.frames import InputError
+from graspjax.data.graspnet import DatasetError, GraspNetDataset
 from graspjax.io import atomic_open, folder_lock
-from graspjax.search import detector
+from graspjax.search import detector, fas
 
 GT_MIN_SCORE = 0.05
 """Default ``min_score`` of the gt source: ground-truth AVHs are 0 at unlabelled classes
@@ -55,8 +67,6 @@ DETECTOR_SOURCES = ("avn", "gt", "random")
 
 def sources() -> tuple[str, ...]:
   """Every dump source: the detector's and the comparators' (:data:`graspjax.registry.PREDICTORS`)."""
-  from graspjax import registry as models  # noqa: PLC0415
-
   return DETECTOR_SOURCES + tuple(models.PREDICTORS)
 
 
@@ -222,13 +232,9 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
 
 def load_model(checkpoint: str | Path):
   """The trained AVN of a ``graspjax train`` workdir (:class:`graspjax.avn.trainer.InferenceModel`)."""
-  import json as json_lib  # noqa: PLC0415
-
-  from graspjax.avn import trainer as train  # noqa: PLC0415
-
   try:
-    return train.restore_for_inference(checkpoint)
-  except json_lib.JSONDecodeError as e:
+    return avn_trainer.restore_for_inference(checkpoint)
+  except json.JSONDecodeError as e:
     raise InputError(f"--checkpoint {checkpoint}: config.json is not readable JSON ({e})") from e
   except config_lib.ConfigError as e:
     raise InputError(f"--checkpoint {checkpoint}: config.json does not describe an AVN run ({e})") from e
@@ -239,8 +245,6 @@ def load_model(checkpoint: str | Path):
 
 def random_avh(config: DumpConfig):
   """The (ignored) AVH argument of the random source: zeros ``(G_H, G_W, V*A)``."""
-  import jax.numpy as jnp  # noqa: PLC0415
-
   det = config.detector
   return jnp.zeros(config.grid + (det.num_views * det.num_angles,), jnp.float32)
 
@@ -254,12 +258,7 @@ def predict_frame(rgb, depth, K, config: DumpConfig, model=None, checkpoint=None
     config: ``source`` avn (needs ``model``), random, or a comparator (needs ``checkpoint``).
     model: :class:`graspjax.avn.trainer.InferenceModel` for ``avn``.
   """
-  import jax  # noqa: PLC0415
-  import jax.numpy as jnp  # noqa: PLC0415
-
   if config.source not in DETECTOR_SOURCES:
-    from graspjax import registry as models  # noqa: PLC0415
-
     predict = models.predictor(config.source, checkpoint, config.predictor_set)
     return np.asarray(predict(rgb, depth, np.asarray(K, np.float64)), np.float32).reshape(-1, 17)
 
@@ -297,8 +296,6 @@ def search_config(config: DumpConfig, K_s, image_hw) -> detector.DetectorConfig:
   """Host side: the detector settings for a searched image of intrinsics ``K_s``: the
   window and buffer scaled to its focal length (``frame.fas_window=focal``), then
   :func:`graspjax.search.detector.prepare_config`."""
-  from graspjax.search import fas  # noqa: PLC0415
-
   det = config.detector
   if config.frame.fas_window == "focal":
     det = dataclasses.replace(det, fas=fas.scale_to_focal(det.fas, K_s))
@@ -307,9 +304,6 @@ def search_config(config: DumpConfig, K_s, image_hw) -> detector.DetectorConfig:
 
 def _avn_detect_impl(variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, cells, model_config,
                      loss_config, det):
-  from graspjax.avn import losses  # noqa: PLC0415
-  from graspjax.avn import network as avn  # noqa: PLC0415
-
   logits = avn.apply(variables, {"rgb": rgb_n, "depth": depth_n, "K": K_n}, model_config, train=False)[0]
   return detector.detect(depth_s, K_s, losses.avh_scores(logits, loss_config), det, keys, cells)
 
@@ -332,8 +326,6 @@ def avn_detect(model, rgb_n, depth_n, K_n, depth_s, K_s, keys, det: detector.Det
   reorder near-tied candidates; everything after the AVN is per image.
   """
   global _AVN_DETECT
-  import jax  # noqa: PLC0415
-
   if _AVN_DETECT is None:
     _AVN_DETECT = jax.jit(_avn_detect_impl, static_argnames=("model_config", "loss_config", "det"))
   return _AVN_DETECT(model.variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, cells,
@@ -348,8 +340,6 @@ def dump_record(config: DumpConfig, checkpoint: str | Path | None, dataset_root:
   """What ``OUT/dump_config.json`` holds: the settings and input digests a resumed dump
   must share (the model's config.json and checkpoints, the dataset's dataset.json, the
   grasp tables the gt source reads)."""
-  from graspjax import outputs  # noqa: PLC0415
-
   record = {"source": config.source, "camera": config.camera, "seed": config.seed,
             "image_wh": list(config.image_wh), "checkpoint": str(checkpoint or ""),
             "detector": config_lib.to_dict(config.detector), "frame": config_lib.to_dict(config.frame)}
@@ -402,16 +392,12 @@ class _GroundTruth:
     self.scene, self.table, self.poses = None, None, None
 
   def __call__(self, scene: int, frame: int, depth_n, K_n):
-    import jax.numpy as jnp  # noqa: PLC0415
-
-    from graspjax.data import tables  # noqa: PLC0415
-
     if scene != self.scene:
-      path = tables.table_path(self.root, scene, self.config.camera)
+      path = tables_lib.table_path(self.root, scene, self.config.camera)
       if not path.is_file():
         raise FileNotFoundError(f"grasp table {path} does not exist: run `graspjax labels build "
                                 f"--dataset {self.ds.root} --camera {self.config.camera}` or pass --tables")
-      t = tables.load_table(path)
+      t = tables_lib.load_table(path)
       size = 1 << max(4, int(np.ceil(np.log2(max(int(np.asarray(t.mask).shape[0]), 1)))))
       self.scene, self.table, self.poses = scene, labels_lib.pad_table(t, size), self.ds.camera_poses(scene)
     lc = self.config.labels
@@ -435,23 +421,44 @@ def workspace_cells(label, image_wh, mode: str, grid_hw) -> np.ndarray:
   return out
 
 
-def _load_views(ds, scene: int, frame: int, config: DumpConfig, search_ds=None):
+def read_frame(ds, scene: int, frame: int):
+  """Read and check one full-resolution dataset frame: ``(rgb, depth, K as stored)``
+  (:func:`graspjax.data.frames.check_frame`, naming the frame's files)."""
+  rgb = ds.rgb(scene, frame)
+  depth = ds.depth(scene, frame)
+  K = ds.camK(scene)
+  depth = frames_lib.check_frame(rgb, np.where(np.isfinite(depth), depth, 0), K,
+                                 names=(str(ds.frame_path(scene, "rgb", frame)),
+                                        str(ds.frame_path(scene, "depth", frame)),
+                                        str(ds.camera_dir(scene) / "camK.npy")))
+  return rgb, depth, K
+
+
+def _search_depth(ds, scene: int, frame: int, rgb, K):
+  """``ds.search_depth(scene, frame)``'s depth, checked to be registered to the frame (its
+  size and K)."""
+  depth, K_search = ds.search_depth(scene, frame)
+  if depth.shape != rgb.shape[:2] or not np.allclose(K_search, K):
+    raise InputError(f"{ds!r}: the search depth of scene {scene} frame {frame} (shape "
+                     f"{depth.shape}, K {np.asarray(K_search).tolist()}) does not match "
+                     f"{ds.frame_path(scene, 'depth', frame)} (shape {rgb.shape[:2]}, K "
+                     f"{np.asarray(K).tolist()})")
+  return depth
+
+
+def _load_views(ds, scene: int, frame: int, config: DumpConfig):
   """Read, check and prepare one dataset frame: ``(rgb_n, depth_n, K_n, depth_s, K_s,
-  cell_mask)``, the network's view, the searched one (its depth from ``search_ds`` when
-  given) and the ground-truth workspace cells (None unless ``frame.gt_workspace_mask``)."""
-  rgb, depth, K = _load_frame(ds, scene, frame)
+  cell_mask)``, the network's view, the searched one (from ``ds.search_depth`` when the
+  dataset has one, see :func:`dump`) and the ground-truth workspace cells (None unless
+  ``frame.gt_workspace_mask``)."""
+  rgb, depth, K = read_frame(ds, scene, frame)
   image_wh = tuple(config.image_wh)
   rgb_n, depth_n, K_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)
-  depth_for_search_n = depth_n
-  if search_ds is not None:
-    _, depth, K_other = _load_frame(search_ds, scene, frame)
-    if depth.shape != rgb.shape[:2] or not np.allclose(K_other, K):
-      raise InputError(f"{search_ds.frame_path(scene, 'depth', frame)}: the search dataset's frame "
-                       f"(shape {depth.shape}, K {np.asarray(K_other).tolist()}) does not match "
-                       f"{ds.frame_path(scene, 'depth', frame)} (shape {rgb.shape[:2]}, K "
-                       f"{np.asarray(K).tolist()})")
-    depth_for_search_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)[1]
-  depth_s, K_s = search_view(config, depth, K, depth_for_search_n, K_n, image_wh)
+  searched, searched_n = depth, depth_n
+  if hasattr(ds, "search_depth"):
+    searched = _search_depth(ds, scene, frame, rgb, K)
+    searched_n = frames_lib.network_frame(rgb, searched, K, image_wh, config.frame.mode)[1]
+  depth_s, K_s = search_view(config, searched, K, searched_n, K_n, image_wh)
   cells = (workspace_cells(ds.label(scene, frame), image_wh, config.frame.mode, config.grid)
            if config.frame.gt_workspace_mask else None)
   return rgb_n, depth_n, K_n, depth_s, K_s, cells
@@ -483,8 +490,6 @@ def dump_todo(ds, scenes: Sequence[int], out: Path, config: DumpConfig, overwrit
   ``{"scene_XXXX/NNNN": [missing file, ...]}``. Frames whose dump file exists already
   are not redone (unless ``overwrite``).
   """
-  from graspjax.data.graspnet import DatasetError  # noqa: PLC0415
-
   todo, total, skipped = [], 0, {}
   for scene in scenes:
     frames = requested_frames(ds, scene, config)
@@ -510,8 +515,7 @@ def dump_todo(ds, scenes: Sequence[int], out: Path, config: DumpConfig, overwrit
 def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
          checkpoint: str | Path | None = None, model=None, tables: str | Path | None = None,
          overwrite: bool = False, progress: bool = True,
-         log: Callable[[str], None] | None = print, search_dataset: str | Path | None = None,
-         skip_missing: bool = False) -> dict:
+         log: Callable[[str], None] | None = print, skip_missing: bool = False) -> dict:
   """Write the official dump of every selected frame: ``OUT/scene_XXXX/<camera>/NNNN.npy``.
 
   GraspNet ``(N, 17)`` float32 files, written atomically; an image without grasps gets
@@ -520,19 +524,22 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
   settings is refused unless ``overwrite``).
 
   Args:
-    dataset: a :class:`graspjax.data.graspnet.GraspNetDataset` of ``config.camera`` or its
-      root folder.
+    dataset: a :class:`graspjax.data.graspnet.GraspNetDataset` of ``config.camera`` (or a
+      view of one, below) or its root folder.
     scenes: scene ids (on disk).
     config: see :func:`resolve_dump_config`.
     checkpoint: training workdir of the AVN (``avn``; or pass ``model``).
     tables: grasp-table folder of the ``gt`` source (default ``DATASET/grasp_tables``).
     log: where the one-line progress notes go (None: nowhere).
-    search_dataset: another dataset root (same scenes, frames, sizes and K) whose depth
-      FAS and the cell depths read, while the network sees ``dataset``'s frames (the noise
-      decomposition: noise on the network input only, or on the search only). Its
-      ``dataset.json`` digest is recorded in ``dump_config.json``. Detector sources only.
     skip_missing: leave out requested frames whose RGB or depth file is missing (listed in
       ``dump_config.json``'s ``skipped`` and the log) instead of refusing them.
+
+  A dataset view (a ``GraspNetDataset`` subclass, e.g.
+  :class:`graspjax.sweep.views.SearchDepthView`) may let FAS and the cell depths search
+  another depth than the network sees: its ``search_depth(scene, frame) -> (depth, K)``
+  gives that depth (registered to the frame: same size and K, checked), and its
+  ``input_roots() -> {name: folder}`` the folders it reads besides its root (their
+  digests join the record's ``inputs``). Detector sources only.
 
   ``OUT`` is locked while the dump runs (:func:`graspjax.io.folder_lock`): a second dump
   into it is refused, naming the first one's pid.
@@ -543,66 +550,46 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
   :class:`graspjax.data.graspnet.DatasetError` for missing files, FileNotFoundError for a
   missing grasp table, :class:`graspjax.config.ConfigError` for a refused resume.
   """
-  from graspjax.data.graspnet import GraspNetDataset  # noqa: PLC0415
-
-  ds = dataset if isinstance(dataset, GraspNetDataset) else GraspNetDataset(dataset, config.camera)
-  search_ds = None
-  if search_dataset is not None:
-    if config.source not in DETECTOR_SOURCES:
-      raise InputError(f"search_dataset: only the detector sources {DETECTOR_SOURCES} search a "
-                       f"depth image, not {config.source}")
-    search_ds = (search_dataset if isinstance(search_dataset, GraspNetDataset)
-                 else GraspNetDataset(search_dataset, config.camera))
+  ds = _open_dataset(dataset, config)
   log = log or (lambda _msg: None)
   if trained(config.source) and not checkpoint and model is None:
     raise InputError(f"source {config.source} needs a checkpoint (--checkpoint RUN)")
   if config.source == "avn" and model is None:
     model = load_model(checkpoint)
-  from graspjax import outputs  # noqa: PLC0415
-
   out = Path(out)
-  outputs.check_output_folder(out, "--out", {
-    "--dataset": ds.root, "--checkpoint": checkpoint, "--tables": tables,
-    "search dataset": search_ds.root if search_ds is not None else None})
+  outputs.check_output_folder(out, "--out", {"--dataset": ds.root, "--checkpoint": checkpoint,
+                                             "--tables": tables, **_input_roots(ds)})
   with folder_lock(out, "--out"):
     return _dump_locked(ds, scenes, out, config, checkpoint, model, tables, overwrite, progress,
-                        log, search_ds, skip_missing)
+                        log, skip_missing)
+
+
+def _open_dataset(dataset, config: DumpConfig):
+  """The dataset a dump reads (opened from its root for ``config.camera``); a view with its
+  own search depth is refused for a source that searches none (a comparator)."""
+  ds = dataset if isinstance(dataset, GraspNetDataset) else GraspNetDataset(dataset, config.camera)
+  if hasattr(ds, "search_depth") and config.source not in DETECTOR_SOURCES:
+    raise InputError(f"{ds!r} gives FAS its own search depth: only the detector sources "
+                     f"{DETECTOR_SOURCES} search a depth image, not {config.source}")
+  return ds
+
+
+def _input_roots(ds) -> dict:
+  """``{name: folder}`` a dataset view reads besides its root (:func:`dump`); {} for a dataset."""
+  return dict(ds.input_roots()) if hasattr(ds, "input_roots") else {}
 
 
 def _dump_locked(ds, scenes, out: Path, config: DumpConfig, checkpoint, model, tables, overwrite,
-                 progress, log, search_ds, skip_missing) -> dict:
+                 progress, log, skip_missing) -> dict:
   """:func:`dump` once ``out`` is locked and the model loaded."""
-  import jax  # noqa: PLC0415
-  import jax.numpy as jnp  # noqa: PLC0415
-  from tqdm import tqdm  # noqa: PLC0415
-
-  from graspjax import outputs  # noqa: PLC0415
-  from graspjax.data import tables as tables_lib  # noqa: PLC0415
-
-  tables_root = Path(tables or Path(ds.root) / "grasp_tables")
-  table_files = ([tables_lib.table_path(tables_root, s, config.camera) for s in scenes]
-                 if config.source == "gt" else [])
-  missing = [t for t in table_files if not t.is_file()]
-  if missing:
-    raise FileNotFoundError(f"grasp table {missing[0]} does not exist ({len(missing)} of "
-                            f"{len(table_files)} missing): run `graspjax labels build --dataset "
-                            f"{ds.root} --camera {config.camera}` or pass --tables")
+  tables_root, table_files = _gt_tables(ds, scenes, config, tables)
   record = dump_record(config, checkpoint, ds.root, table_files)
-  if search_ds is not None:
-    record["inputs"]["search_dataset"] = outputs.dataset_digest(search_ds.root)
+  for name, root in _input_roots(ds).items():
+    record["inputs"][name] = outputs.dataset_digest(root)
   record_path = out / "dump_config.json"
-  selection = {"frames": config.frames, "frame_stride": config.frame_stride}
-  old_record = {}
-  if record_path.is_file() and not overwrite:
-    _check_resume(record_path, record)
-    old_record = json.loads(record_path.read_text())
-  record["dataset_root"] = str(Path(ds.root).resolve())
-  earlier = [x for x in old_record.get("selections", []) if x != selection]
-  record["selections"] = earlier + [selection]
+  old_record = _resumed_record(record_path, record, overwrite)
   todo, total, skipped = dump_todo(ds, scenes, out, config, overwrite, skip_missing)
-  record["skipped"] = {**{k: v for k, v in old_record.get("skipped", {}).items()
-                          if not (out / k.partition("/")[0] / config.camera
-                                  / f"{k.partition('/')[2]}.npy").is_file()}, **skipped}
+  _add_record_notes(record, old_record, ds, out, config, skipped)
 
   def write_record():  # with the first frame: a dump that fails early leaves nothing behind
     with atomic_open(record_path, "w") as f:
@@ -614,9 +601,76 @@ def _dump_locked(ds, scenes, out: Path, config: DumpConfig, checkpoint, model, t
         f"{' ...' if len(skipped) > 5 else ''}")
   log(f"{len(todo)} of {total} frames to dump ({total - len(todo) - len(skipped)} already written) "
       f"-> {out}")
-  if config.source not in DETECTOR_SOURCES:
-    done = _dump_comparator(ds, todo, total, out, config, checkpoint, write_record, progress, log)
-    return {**done, "skipped": skipped}
+  if config.source in DETECTOR_SOURCES:
+    _dump_detector(ds, todo, config, model, tables_root, write_record, progress)
+  else:
+    _dump_comparator(ds, todo, config, checkpoint, write_record, progress)
+  log(f"wrote {len(todo)} frames under {out}")
+  return {"dump": str(out), "frames": len(todo), "total": total, "skipped": skipped}
+
+
+def _gt_tables(ds, scenes, config: DumpConfig, tables) -> tuple[Path, list[Path]]:
+  """The grasp-table folder (``tables``, default ``DATASET/grasp_tables``) and the tables of
+  ``scenes`` the gt source reads (none for the other sources); FileNotFoundError when one is
+  missing."""
+  tables_root = Path(tables or Path(ds.root) / "grasp_tables")
+  table_files = ([tables_lib.table_path(tables_root, s, config.camera) for s in scenes]
+                 if config.source == "gt" else [])
+  missing = [t for t in table_files if not t.is_file()]
+  if missing:
+    raise FileNotFoundError(f"grasp table {missing[0]} does not exist ({len(missing)} of "
+                            f"{len(table_files)} missing): run `graspjax labels build --dataset "
+                            f"{ds.root} --camera {config.camera}` or pass --tables")
+  return tables_root, table_files
+
+
+def _resumed_record(record_path: Path, record: dict, overwrite: bool) -> dict:
+  """The record of the dump this one resumes ({} for a new dump or with ``overwrite``);
+  :func:`_check_resume` refuses one of other settings or inputs."""
+  if overwrite or not record_path.is_file():
+    return {}
+  _check_resume(record_path, record)
+  return json.loads(record_path.read_text())
+
+
+def _add_record_notes(record: dict, old_record: dict, ds, out: Path, config: DumpConfig,
+                      skipped: dict) -> None:
+  """Set the :data:`RECORD_NOTES` of ``record``: where the dataset is, every selection dumped
+  into ``out`` (this one last) and the frames skipped (this run's, and an earlier run's
+  that are still not dumped)."""
+  record["dataset_root"] = str(Path(ds.root).resolve())
+  selection = {"frames": config.frames, "frame_stride": config.frame_stride}
+  earlier = [x for x in old_record.get("selections", []) if x != selection]
+  record["selections"] = earlier + [selection]
+  record["skipped"] = {**{k: v for k, v in old_record.get("skipped", {}).items()
+                          if not (out / k.partition("/")[0] / config.camera
+                                  / f"{k.partition('/')[2]}.npy").is_file()}, **skipped}
+
+
+def _read_ahead(load: Callable, items: Sequence) -> Iterator:
+  """``load(item)`` for each of ``items`` in order, the next one read in a thread while the
+  caller works on the current one (close the generator to stop early: the pending read is
+  cancelled)."""
+  with cf.ThreadPoolExecutor(max_workers=1) as reader:
+    ahead = reader.submit(load, items[0]) if items else None
+    try:
+      for i in range(len(items)):
+        current = ahead.result()
+        ahead = reader.submit(load, items[i + 1]) if i + 1 < len(items) else None
+        yield current
+    finally:
+      if ahead is not None:
+        ahead.cancel()
+
+
+def _progress_bar(frames: int, config: DumpConfig, progress: bool):
+  """The dump's progress bar over ``frames`` frames (off unless ``progress``)."""
+  return tqdm(total=frames, disable=not progress, desc=f"dump {config.source}", unit="frame")
+
+
+def _dump_detector(ds, todo, config: DumpConfig, model, tables_root: Path, write_record,
+                   progress: bool) -> None:
+  """The dump loop of the detector sources: ``batch_size`` frames per jitted call."""
   gt = _GroundTruth(ds, tables_root, config) if config.source == "gt" else None
   base_key = jax.random.key(config.seed)
   prepared: dict[tuple, detector.DetectorConfig] = {}
@@ -624,88 +678,63 @@ def _dump_locked(ds, scenes, out: Path, config: DumpConfig, checkpoint, model, t
   chunks = [todo[i:i + bs] for i in range(0, len(todo), bs)]
 
   def load(chunk):
-    return [_load_views(ds, scene, frame, config, search_ds) for scene, frame, _ in chunk]
+    return [_load_views(ds, scene, frame, config) for scene, frame, _ in chunk]
 
-  bar = tqdm(total=len(todo), disable=not progress, desc=f"dump {config.source}", unit="frame")
-  with cf.ThreadPoolExecutor(max_workers=1) as reader:
-    ahead = reader.submit(load, chunks[0]) if chunks else None
-    try:
-      for i, chunk in enumerate(chunks):
-        loaded = ahead.result()
-        ahead = reader.submit(load, chunks[i + 1]) if i + 1 < len(chunks) else None
-        n = len(chunk)
-        loaded = loaded + [loaded[-1]] * (bs - n)  # pad the last call to the static batch size
-        frame_ids = [(scene, frame) for scene, frame, _ in chunk]
-        frame_ids += [frame_ids[-1]] * (bs - n)
-        rgb_n, depth_n, K_n, depth_s, K_s, cells = zip(*loaded)
-        rgb_n, depth_n, K_n, depth_s, K_s = (np.stack(x) for x in (rgb_n, depth_n, K_n, depth_s, K_s))
-        cells = None if cells[0] is None else jnp.asarray(np.stack(cells))
-        keys = jnp.stack([jax.random.fold_in(jax.random.fold_in(base_key, scene), frame)
-                          for scene, frame in frame_ids])
-        k_key = tuple(np.round(K_s[0], 3).ravel())
-        if k_key not in prepared:
-          prepared[k_key] = search_config(config, K_s[0], depth_s[0].shape)
-        if config.source == "avn":  # network and detector in one jitted call
-          g = avn_detect(model, jnp.asarray(rgb_n), jnp.asarray(depth_n), jnp.asarray(K_n),
-                         jnp.asarray(depth_s), jnp.asarray(K_s), keys, prepared[k_key], cells)
-        else:
-          if config.source == "gt":
-            avhs = jnp.stack([gt(scene, frame, d, k) for (scene, frame), d, k in zip(frame_ids, depth_n, K_n)])
-          else:
-            avhs = jnp.stack([random_avh(config)] * bs)
-          g = detector.detect(jnp.asarray(depth_s), jnp.asarray(K_s), avhs, prepared[k_key], keys, cells)
-        if i == 0:
-          write_record()
-        for (_, _, path), arr in zip(chunk, detector.to_arrays(g)[:n]):
-          grasps_lib.write_dump(path, arr)
-        bar.update(n)
-    finally:
-      bar.close()
-      if ahead is not None:
-        ahead.cancel()
+  with (_progress_bar(len(todo), config, progress) as bar,
+        contextlib.closing(_read_ahead(load, chunks)) as loaded_chunks):
+    for i, (chunk, loaded) in enumerate(zip(chunks, loaded_chunks)):
+      arrays = _detect_chunk(chunk, loaded, config, model, gt, base_key, prepared)
+      if i == 0:
+        write_record()
+      for (_, _, path), arr in zip(chunk, arrays):
+        grasps_lib.write_dump(path, arr)
+      bar.update(len(chunk))
   if not chunks:
     write_record()
-  log(f"wrote {len(todo)} frames under {out}")
-  return {"dump": str(out), "frames": len(todo), "total": total, "skipped": skipped}
 
 
-def _load_frame(ds, scene: int, frame: int):
-  """Read and check one full-resolution dataset frame: ``(rgb, depth, K as stored)``."""
-  rgb = ds.rgb(scene, frame)
-  depth = ds.depth(scene, frame)
-  K = ds.camK(scene)
-  depth = frames_lib.check_frame(rgb, np.where(np.isfinite(depth), depth, 0), K,
-                                 names=(str(ds.frame_path(scene, "rgb", frame)),
-                                        str(ds.frame_path(scene, "depth", frame)),
-                                        str(ds.camera_dir(scene) / "camK.npy")))
-  return rgb, depth, K
+def _detect_chunk(chunk, loaded, config: DumpConfig, model, gt, base_key, prepared: dict) -> list:
+  """Grasp arrays of the frames of ``chunk`` (``loaded``: their :func:`_load_views`), run
+  as one call of the static batch size (the last chunk padded with its last frame);
+  ``prepared`` caches the detector settings per searched intrinsics."""
+  bs = config.batch_size
+  n = len(chunk)
+  loaded = loaded + [loaded[-1]] * (bs - n)  # pad the last call to the static batch size
+  frame_ids = [(scene, frame) for scene, frame, _ in chunk]
+  frame_ids += [frame_ids[-1]] * (bs - n)
+  rgb_n, depth_n, K_n, depth_s, K_s, cells = zip(*loaded)
+  rgb_n, depth_n, K_n, depth_s, K_s = (np.stack(x) for x in (rgb_n, depth_n, K_n, depth_s, K_s))
+  cells = None if cells[0] is None else jnp.asarray(np.stack(cells))
+  keys = jnp.stack([jax.random.fold_in(jax.random.fold_in(base_key, scene), frame)
+                    for scene, frame in frame_ids])
+  k_key = tuple(np.round(K_s[0], 3).ravel())
+  if k_key not in prepared:
+    prepared[k_key] = search_config(config, K_s[0], depth_s[0].shape)
+  if config.source == "avn":  # network and detector in one jitted call
+    g = avn_detect(model, jnp.asarray(rgb_n), jnp.asarray(depth_n), jnp.asarray(K_n),
+                   jnp.asarray(depth_s), jnp.asarray(K_s), keys, prepared[k_key], cells)
+  else:
+    if config.source == "gt":
+      avhs = jnp.stack([gt(scene, frame, d, k)
+                        for (scene, frame), d, k in zip(frame_ids, depth_n, K_n)])
+    else:
+      avhs = jnp.stack([random_avh(config)] * bs)
+    g = detector.detect(jnp.asarray(depth_s), jnp.asarray(K_s), avhs, prepared[k_key], keys, cells)
+  return detector.to_arrays(g)[:n]
 
 
-def _dump_comparator(ds, todo, total, out, config: DumpConfig, checkpoint, write_record, progress, log):
+def _dump_comparator(ds, todo, config: DumpConfig, checkpoint, write_record,
+                     progress: bool) -> None:
   """The dump loop of a comparator: its predictor sees each full-resolution frame."""
-  from tqdm import tqdm  # noqa: PLC0415
-
-  from graspjax import registry as models  # noqa: PLC0415
-
   predict = models.predictor(config.source, checkpoint, config.predictor_set)
-  bar = tqdm(total=len(todo), disable=not progress, desc=f"dump {config.source}", unit="frame")
-  with cf.ThreadPoolExecutor(max_workers=1) as reader:
-    ahead = reader.submit(_load_frame, ds, *todo[0][:2]) if todo else None
-    try:
-      for i, (scene, frame, path) in enumerate(todo):
-        rgb, depth, K = ahead.result()
-        K = np.asarray(K, np.float64)
-        ahead = reader.submit(_load_frame, ds, *todo[i + 1][:2]) if i + 1 < len(todo) else None
-        grasps = np.asarray(predict(rgb, depth, K), np.float32).reshape(-1, 17)
-        if i == 0:
-          write_record()
-        grasps_lib.write_dump(path, grasps)
-        bar.update(1)
-    finally:
-      bar.close()
-      if ahead is not None:
-        ahead.cancel()
+  with (_progress_bar(len(todo), config, progress) as bar,
+        contextlib.closing(_read_ahead(lambda item: read_frame(ds, *item[:2]), todo)) as frames):
+    for i, ((_, _, path), (rgb, depth, K)) in enumerate(zip(todo, frames)):
+      grasps = predict(rgb, depth, np.asarray(K, np.float64))
+      grasps = np.asarray(grasps, np.float32).reshape(-1, 17)
+      if i == 0:
+        write_record()
+      grasps_lib.write_dump(path, grasps)
+      bar.update(1)
   if not todo:
     write_record()
-  log(f"wrote {len(todo)} frames under {out}")
-  return {"dump": str(out), "frames": len(todo), "total": total}

@@ -758,6 +758,46 @@ def test_decomposition_keys_and_errors(tmp_path):
       S.expand_trials(S.StudyConfig(name="t", trials=(S.Trial("a", overrides),)))
 
 
+def test_search_depth_view_feeds_fas_the_other_dataset_and_is_recorded(tiny_dataset, tmp_path):
+  """The library's dump of a SearchDepthView (the decomposition's network / FAS split): FAS
+  searches the search root's depth (random candidates read no network input, so the view's
+  dump is the search root's own, byte for byte), the record holds the search dataset's
+  digest, and a source without FAS or a search depth not registered to the frame is refused."""
+  from graspjax import inference, outputs
+  from graspjax.sweep.views import SearchDepthView
+
+  noisy = tmp_path / "noisy"
+  S.add_depth_noise(tiny_dataset, noisy, "realsense", ["seen"], 0.01, seed=1, progress=False,
+                    frames=2)
+  config = inference.resolve_dump_config("random", "realsense", ["top_n=50"], image_wh=(64, 32),
+                                         frames=2, batch_size=2)
+  files = {}
+  for name, dataset in (("clean", tiny_dataset), ("noisy", noisy),
+                        ("view", SearchDepthView(tiny_dataset, noisy, "realsense"))):
+    out = tmp_path / f"dump_{name}"
+    inference.dump(dataset, [100], out, config, progress=False, log=None)
+    files[name] = [p.read_bytes() for p in sorted(out.glob("scene_0100/realsense/*.npy"))]
+  assert len(files["view"]) == 2 and files["view"] == files["noisy"] != files["clean"]
+  record = json.loads((tmp_path / "dump_view" / "dump_config.json").read_text())
+  assert record["inputs"]["search_dataset"] == outputs.dataset_digest(noisy)
+  assert record["dataset_root"] == str(Path(tiny_dataset).resolve())
+  plain = json.loads((tmp_path / "dump_noisy" / "dump_config.json").read_text())
+  assert "search_dataset" not in plain["inputs"]
+
+  class Unregistered(SearchDepthView):
+    def search_depth(self, scene, frame):
+      depth, K = super().search_depth(scene, frame)
+      return depth[1:], K
+
+  with pytest.raises(inference.InputError, match="search depth of scene 100 frame 0 .* does not"):
+    inference.dump(Unregistered(tiny_dataset, noisy, "realsense"), [100], tmp_path / "bad", config,
+                   progress=False, log=None)
+  comparator = inference.resolve_dump_config("ggcnn", "realsense", frames=1)
+  with pytest.raises(inference.InputError, match="only the detector sources"):
+    inference.dump(SearchDepthView(tiny_dataset, noisy, "realsense"), [100], tmp_path / "cmp",
+                   comparator, checkpoint=tmp_path, progress=False, log=None)
+
+
 def test_test_dataset_reuses_the_trainings_and_tests_on_its_scenes(fake):
   """``test_dataset``: more test scenes without retraining; a config that differs in more
   than the scene counts is refused."""

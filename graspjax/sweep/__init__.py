@@ -9,6 +9,8 @@
   is missing on an engine (:mod:`graspjax.engines`: local, local processes, Ray);
 * :mod:`.noise`: the depth-noise models (:class:`DepthNoise`: iid, z^2, correlated, holes) and
   the noisy copy of a dataset;
+* :mod:`.views`: the dataset view a dump reads when the network input and the depth FAS
+  searches come from two datasets (``noise_on=network|fas``);
 * :mod:`.results`: records, Markdown tables, CSV and plots, bootstrap intervals (of a cell
   and of a paired difference between two cells).
 

@@ -12,6 +12,7 @@ another key than the sweep, never hashed into a key.
 from __future__ import annotations
 
 import functools
+import importlib
 from pathlib import Path
 
 import graspjax
@@ -25,7 +26,5 @@ def code_version(package: str = "graspjax") -> str:
   if package == "graspjax":
     root = Path(graspjax.__file__).resolve().parent
   else:
-    import importlib  # noqa: PLC0415
-
     root = Path(importlib.import_module(package).__file__).resolve().parent
   return f"{graspjax.__version__}+{tree_digest(root, '*.py')}"

@@ -33,9 +33,16 @@ import shutil
 from pathlib import Path
 from typing import Iterable, Literal
 
+import cv2
 import numpy as np
+import scipy.io
+from scipy import ndimage
+from tqdm import tqdm
 
+from graspjax.data import graspnet
+from graspjax.data.graspnet import frame_subset
 from graspjax.io import atomic_write_bytes
+from graspjax.sweep.errors import SweepError
 
 NOISE_KINDS = ("iid", "z2", "correlated", "holes")
 
@@ -46,12 +53,6 @@ _KIND_FIELDS = {
   "correlated": ("sigma", "length_px"),
   "holes": ("edge_range", "edge_window", "edge_drop", "dark_luminance", "dark_drop"),
 }
-
-
-def _error(message: str) -> Exception:
-  from graspjax.sweep.errors import SweepError  # noqa: PLC0415
-
-  return SweepError(message)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,7 +113,7 @@ class DepthNoise:
     """Check the fields ``kind`` reads; raises :class:`~graspjax.sweep.schema.SweepError`
     naming ``where`` and the field. Returns ``self``."""
     if self.kind not in NOISE_KINDS:
-      raise _error(f"{where}.kind: expected one of {list(NOISE_KINDS)}, got {self.kind!r}")
+      raise SweepError(f"{where}.kind: expected one of {list(NOISE_KINDS)}, got {self.kind!r}")
     checks = {
       "sigma": (self.sigma >= 0 and math.isfinite(self.sigma), "a finite std >= 0 [m]"),
       "a": (self.a >= 0 and math.isfinite(self.a), "a finite std >= 0 [m]"),
@@ -127,7 +128,7 @@ class DepthNoise:
     for field in _KIND_FIELDS[self.kind]:
       ok, expected = checks[field]
       if not ok:
-        raise _error(f"{where}.{field}: expected {expected}, got {getattr(self, field)!r}")
+        raise SweepError(f"{where}.{field}: expected {expected}, got {getattr(self, field)!r}")
     return self
 
 
@@ -149,8 +150,6 @@ def depth_edges(depth: np.ndarray, edge_range: float, window: int) -> np.ndarray
     edge_range: threshold in the unit of ``depth``.
     window: odd neighbourhood side in pixels.
   """
-  from scipy import ndimage  # noqa: PLC0415
-
   depth = np.asarray(depth, np.float64)
   valid = depth > 0
   hi = ndimage.maximum_filter(np.where(valid, depth, -np.inf), size=window, mode="nearest")
@@ -167,8 +166,6 @@ def correlated_field(shape: tuple[int, int], length_px: float, rng: np.random.Ge
   image so that the field's statistics are the same at the borders. The result is
   rescaled by its own mean and std so that its std over the image is exactly 1.
   """
-  from scipy import ndimage  # noqa: PLC0415
-
   white = rng.standard_normal(shape)
   field = ndimage.gaussian_filter(white, sigma=length_px / math.sqrt(2.0), mode="wrap", truncate=4.0)
   field = field - field.mean()
@@ -205,12 +202,12 @@ def noisy_depth(depth: np.ndarray, model: DepthNoise, rng: np.random.Generator, 
     drop = depth_edges(depth, model.edge_range * factor, model.edge_window) & (edge_u < model.edge_drop)
     if model.dark_drop > 0:
       if rgb is None or np.shape(rgb)[:2] != depth.shape:
-        raise _error(f"holes: the RGB image ({None if rgb is None else np.shape(rgb)}) must match "
-                     f"the depth image {depth.shape}")
+        raise SweepError(f"holes: the RGB image ({None if rgb is None else np.shape(rgb)}) must "
+                         f"match the depth image {depth.shape}")
       drop |= (luminance(rgb) < model.dark_luminance) & (dark_u < model.dark_drop)
     return np.where(drop, 0, depth).astype(np.uint16)
   else:
-    raise _error(f"noise.kind: expected one of {list(NOISE_KINDS)}, got {model.kind!r}")
+    raise SweepError(f"noise.kind: expected one of {list(NOISE_KINDS)}, got {model.kind!r}")
   return np.where(valid, np.clip(np.rint(noisy), 1, 65535), 0).astype(np.uint16)
 
 
@@ -234,25 +231,22 @@ def _depth_factor(meta_path: Path) -> float:
   """``factor_depth`` of a frame's meta .mat when it exists, else 1000 (millimetres)."""
   if not meta_path.is_file():
     return 1000.0
-  import scipy.io  # noqa: PLC0415
-
   try:
     return float(scipy.io.loadmat(str(meta_path))["factor_depth"].reshape(-1)[0])
   except Exception as e:  # noqa: BLE001
-    raise _error(f"{meta_path}: cannot read factor_depth ({e})") from e
+    raise SweepError(f"{meta_path}: cannot read factor_depth ({e})") from e
 
 
 def _read_rgb(png: Path, shape: tuple[int, int]) -> np.ndarray:
   """The RGB frame beside depth ``png`` (``../rgb/NNNN.png``), ``(H, W, 3)`` uint8 RGB."""
-  import cv2  # noqa: PLC0415
-
   path = png.parent.parent / "rgb" / png.name
   bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
   if bgr is None:
-    raise _error(f"depth noise 'holes': cannot read the RGB frame {path} (dark-surface holes need it)")
+    raise SweepError(f"depth noise 'holes': cannot read the RGB frame {path} (dark-surface holes "
+                     f"need it)")
   if bgr.shape[:2] != tuple(shape):
-    raise _error(f"depth noise 'holes': {path} is {bgr.shape[1]}x{bgr.shape[0]}, the depth "
-                 f"{png} is {shape[1]}x{shape[0]}; expected the same size")
+    raise SweepError(f"depth noise 'holes': {path} is {bgr.shape[1]}x{bgr.shape[0]}, the depth "
+                     f"{png} is {shape[1]}x{shape[0]}; expected the same size")
   return bgr[..., ::-1]
 
 
@@ -270,21 +264,15 @@ def write_noisy_copy(dataset: Path, out: Path, camera: str, splits: Iterable[str
   "rms_m"}``: frames rewritten, their valid pixels, those the noise made invalid and the
   RMS depth change [m] of the pixels valid before and after.
   """
-  import cv2  # noqa: PLC0415
-  from tqdm import tqdm  # noqa: PLC0415
-
-  from graspjax.data import graspnet  # noqa: PLC0415
-  from graspjax.data.graspnet import frame_subset  # noqa: PLC0415
-
   model.validate()
   dataset, out, splits = Path(dataset), Path(out), list(splits)
   scene_ids = sorted({i for s in splits for i in graspnet.split_scene_ids(dataset, s)})
   if not scene_ids:
-    raise _error(f"add_depth_noise: {dataset}/scenes holds no scene of splits {splits}")
+    raise SweepError(f"add_depth_noise: {dataset}/scenes holds no scene of splits {splits}")
   depth_dirs = [dataset / "scenes" / f"scene_{i:04d}" / camera / "depth" for i in scene_ids]
   for d in depth_dirs:
     if not d.is_dir():
-      raise _error(f"add_depth_noise: {d} does not exist (dataset {dataset}, camera {camera})")
+      raise SweepError(f"add_depth_noise: {d} does not exist (dataset {dataset}, camera {camera})")
   if out.exists():
     shutil.rmtree(out)
   _link_tree_except(dataset.resolve(), out, {d.resolve() for d in depth_dirs})
@@ -306,7 +294,7 @@ def write_noisy_copy(dataset: Path, out: Path, camera: str, splits: Iterable[str
     factor = _depth_factor(png.parent.parent / "meta" / f"{png.stem}.mat")
     depth = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
     if depth is None or depth.dtype != np.uint16 or depth.ndim != 2:
-      raise _error(f"add_depth_noise: {png} is not a single-channel uint16 depth PNG")
+      raise SweepError(f"add_depth_noise: {png} is not a single-channel uint16 depth PNG")
     rgb = _read_rgb(png, depth.shape) if model.needs_rgb() else None
     rng = np.random.default_rng([seed, scene, int(png.stem)])
     noisy = noisy_depth(depth, model, rng, factor, rgb)
@@ -320,7 +308,7 @@ def write_noisy_copy(dataset: Path, out: Path, camera: str, splits: Iterable[str
     target.parent.mkdir(parents=True, exist_ok=True)
     ok, buf = cv2.imencode(".png", noisy)
     if not ok:
-      raise _error(f"add_depth_noise: could not encode {target}")
+      raise SweepError(f"add_depth_noise: could not encode {target}")
     atomic_write_bytes(target, buf.tobytes())
   return {"path": str(out), "frames": len(todo), "scenes": scene_ids, "sigma": model.sigma,
           "noise": model.params(), "valid_pixels": valid_px, "dropped_pixels": dropped_px,

@@ -9,8 +9,11 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from graspjax.io import atomic_write_bytes
 from graspjax.sweep.schema import METRICS, StudyConfig, TableSpec, _safe_name
+from graspjax.viz.plots import make_plot
 
 
 def write_json(path, obj: Any) -> None:
@@ -50,8 +53,6 @@ def bootstrap_interval(groups: list[list[dict]], metric: str = "AP", level: floa
   over trials and images; the statistic is the mean of the splits' means, as the
   ``mean`` split is. Returns the ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles.
   """
-  import numpy as np  # noqa: PLC0415
-
   rng = np.random.default_rng(seed)
   stats = np.zeros(samples)
   for group in groups:
@@ -75,8 +76,6 @@ def difference_interval(groups_a: list[list[dict]], groups_b: list[list[dict]], 
 
   Raises ValueError when the cells were scored on different images.
   """
-  import numpy as np  # noqa: PLC0415
-
   if len(groups_a) != len(groups_b):
     raise ValueError(f"difference_interval: {len(groups_a)} vs {len(groups_b)} splits")
   rng = np.random.default_rng(seed)
@@ -112,8 +111,6 @@ def seed_difference_interval(groups_a: list[list[dict]], groups_b: list[list[dic
   Returns ``(mean(a) - mean(b), lo, hi)``. Raises ValueError when the rows were scored on
   different images or hold different numbers of seeds.
   """
-  import numpy as np  # noqa: PLC0415
-
   if len(groups_a) != len(groups_b):
     raise ValueError(f"seed_difference_interval: {len(groups_a)} vs {len(groups_b)} splits")
   n_seeds = {len(g) for g in list(groups_a) + list(groups_b)}
@@ -246,8 +243,6 @@ def write_study_results(study: StudyConfig, results: list[dict], workdir: Path) 
   for spec in study.tables:
     md.append(markdown_table(spec, records))
   for spec in study.plots:
-    from graspjax.viz.plots import make_plot  # noqa: PLC0415
-
     make_plot(spec, records, workdir / "plots" / f"{spec.name}.png")
     md.append(f"![{spec.name}](plots/{spec.name}.png)\n")
   if study.paper:

@@ -21,12 +21,15 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import fcntl
 import json
 import os
 import shutil
 import time
 from pathlib import Path
 from typing import Any, Iterable
+
+from tqdm import tqdm
 
 from graspjax import config as config_lib
 from graspjax import engines as engines_lib
@@ -42,8 +45,6 @@ from graspjax.sweep.stages import (Context, DatasetRef, Stage, TrialPlan, load_b
 @contextlib.contextmanager
 def _stage_lock(directory: Path):
   """An exclusive lock on a stage directory (several local processes or Ray workers)."""
-  import fcntl  # noqa: PLC0415
-
   directory.mkdir(parents=True, exist_ok=True)
   with open(directory / ".lock", "w") as f:
     fcntl.flock(f, fcntl.LOCK_EX)
@@ -273,8 +274,6 @@ class Sweep:
   def run(self, engine: str | engines_lib.Engine = "local") -> list[dict]:
     """Run every trial not yet finished; then write the study's results. Returns the
     per-trial results (in trial order)."""
-    from tqdm import tqdm  # noqa: PLC0415
-
     engine = engines_lib.make_engine(engine)
     self.workdir.mkdir(parents=True, exist_ok=True)
     results_lib.write_json(self.workdir / "study.json", {

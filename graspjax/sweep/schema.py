@@ -25,6 +25,7 @@ import os
 from typing import Iterable, Literal
 
 from graspjax import config as config_lib
+from graspjax import inference
 from graspjax.sweep.errors import SweepError  # noqa: F401  (re-exported)
 from graspjax.sweep.noise import DepthNoise
 
@@ -265,8 +266,6 @@ def expand_trials(study: StudyConfig, overrides: Iterable[str] = ()) -> list[Res
       exp = apply_experiment_overrides(base, t.overrides)
     except config_lib.ConfigError as e:
       raise SweepError(f"study {study.name!r}, trial {t.name!r}: {e}") from e
-    from graspjax import inference  # noqa: PLC0415
-
     if exp.source not in inference.sources():
       raise SweepError(f"trial {t.name!r}: source {exp.source!r}: expected one of {inference.sources()}")
     for s in exp.splits:

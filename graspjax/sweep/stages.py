@@ -6,13 +6,16 @@ A trial expands into
 with noise, only when the trial's noise model changes depth: ``test_depth_noise > 0`` or a
 structured model of ``noise.*``, :mod:`.noise`) -> ``tables`` (per-scene grasp tables of
 the train camera, and of the test camera for ``source='gt'``) -> ``train``
-(``source='avn'`` without a given checkpoint) -> ``dump`` -> ``evaluate`` (one dump and
-one evaluation for all the trial's test splits).
+(``source='avn'`` or a comparator, without a given checkpoint) -> ``dump`` -> ``evaluate``
+(one dump and one evaluation for all the trial's test splits). :func:`plan_trial` plans
+them with the small planner of the trial's candidate source (:data:`SOURCE_PLANNERS`) and
+that of its test data (:func:`_plan_test_data`).
 
 The dump reads two datasets: the network input (``DumpStage.dataset``) and the depth that
-FAS searches (``DumpStage.search_dataset``; None = the same). ``noise_on`` says which of
-them is the noisy copy: ``both`` (network = noisy, no separate search dataset: the
-original study's stages and keys), ``network`` (network = noisy, search = clean) or
+FAS searches (``DumpStage.search_dataset``; None = the same), handed to the library's dump
+as one :class:`graspjax.sweep.views.SearchDepthView`. ``noise_on`` says which of them is
+the noisy copy: ``both`` (network = noisy, no separate search dataset: the original
+study's stages and keys), ``network`` (network = noisy, search = clean) or
 ``fas`` (network = clean, search = noisy). The evaluation always reads the clean dataset.
 A trial's ``test_dataset`` (the same objects, other or more test scenes; see
 :func:`check_test_dataset`) takes ``dataset``'s place in every stage after training, so
@@ -37,12 +40,21 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import importlib.util
+import json
 from pathlib import Path
 from typing import Any, Callable, ClassVar
 
 from graspjax import config as config_lib
+from graspjax import inference, registry
+from graspjax.avn import trainer as avn_trainer
+from graspjax.data import graspnet
+from graspjax.data import tables as tables_lib
+from graspjax.evaluation import scoring
+from graspjax.evaluation.evaluator import EvalConfig
 from graspjax.sweep import keys as keys_lib
-from graspjax.sweep.schema import SPLITS, ResolvedTrial, SweepError, resolve_noise
+from graspjax.sweep.noise import DepthNoise, add_depth_noise
+from graspjax.sweep.schema import SPLITS, ExperimentConfig, ResolvedTrial, SweepError, resolve_noise
+from graspjax.sweep.views import SearchDepthView
 
 # dotted fields of a train config the train stage fills in (paths are not in the key)
 TRAIN_DATASET, TRAIN_TABLES, TRAIN_CAMERA, TRAIN_SEED = "data.dataset", "data.tables", "data.camera", "seed"
@@ -158,8 +170,6 @@ class NoisyStage(Stage):
 
   def model(self):
     """The :class:`graspjax.sweep.noise.DepthNoise` this stage writes."""
-    from graspjax.sweep.noise import DepthNoise  # noqa: PLC0415
-
     return self.noise if self.noise is not None else DepthNoise("iid", sigma=self.sigma)
 
   def inputs(self):
@@ -169,8 +179,6 @@ class NoisyStage(Stage):
     return ctx.stage_dir(self) / "dataset"
 
   def run(self, ctx):
-    from graspjax.sweep.noise import add_depth_noise  # noqa: PLC0415
-
     return add_depth_noise(Path(self.dataset.path), self.output(ctx), self.camera, self.splits,
                            self.sigma, self.seed, progress=ctx.progress, frames=self.frames,
                            frame_stride=self.frame_stride, model=self.model())
@@ -249,8 +257,9 @@ class DumpStage(Stage):
 
   ``dataset`` feeds the network (and the frames dumped); ``search_dataset``, when given,
   is where the depth that FAS searches and the cell depths come from (the decomposition of
-  the noise study: a clean copy beside a noisy one). Without it the key is the one of a
-  dump that reads one dataset."""
+  the noise study: a clean copy beside a noisy one; the backend's ``dump`` gets it as its
+  ``search_dataset`` keyword). Without it the key is the one of a dump that reads one
+  dataset."""
 
   kind: ClassVar[str] = "dump"
   accelerated: ClassVar[bool] = True
@@ -327,8 +336,6 @@ class EvaluateStage(Stage):
 
 def split_scenes(dataset: Path, splits) -> list[int]:
   """Scene ids of the test splits present under ``dataset/scenes`` (sorted)."""
-  from graspjax.data import graspnet  # noqa: PLC0415
-
   ids = sorted({i for s in splits for i in graspnet.split_scene_ids(dataset, s)})
   if not ids:
     raise SweepError(f"{dataset}: no scene of the test splits {list(splits)} on disk")
@@ -375,8 +382,6 @@ def check_test_dataset(dataset: DatasetRef, test: DatasetRef) -> None:
   but the scene counts (:data:`SCENE_COUNTS`; ``name`` is ignored too): every draw is
   seeded per object and per scene, so their objects and their common scenes are then
   identical. Two GraspNet-1Billion layouts must list the same object models."""
-  import json  # noqa: PLC0415
-
   metas = [Path(d.path) / "dataset.json" for d in (dataset, test)]
   if metas[0].is_file() != metas[1].is_file():
     raise SweepError(f"test_dataset {test.path}: one of it and dataset {dataset.path} is synthetic "
@@ -397,91 +402,194 @@ def check_test_dataset(dataset: DatasetRef, test: DatasetRef) -> None:
     raise SweepError(f"test_dataset {test.path}: its models/ differ from those of dataset {dataset.path}")
 
 
+@dataclasses.dataclass
+class TrialInputs:
+  """What the planners of one trial share: the resolved trial, its datasets, the noise model
+  and stage configs every kind of trial uses, and the grasp-table stages planned so far (one
+  per camera and dataset).
+
+  ``test`` is where the noisy copy, the dump, the evaluation and the ground-truth source's
+  test tables read; the train stage and its tables read ``dataset``."""
+
+  trial: ResolvedTrial
+  dataset: DatasetRef
+  test: DatasetRef
+  noise: DepthNoise | None
+  table_config: Any  # graspjax.data.tables.TableConfig
+  eval_config: Any  # graspjax.evaluation.evaluator.EvalConfig
+  tables: dict[str, TablesStage] = dataclasses.field(default_factory=dict)
+
+  @classmethod
+  def resolve(cls, trial: ResolvedTrial, dataset: DatasetRef,
+              test_dataset: DatasetRef | None = None) -> TrialInputs:
+    """The inputs of ``trial`` (:func:`check_test_dataset` checks a given ``test_dataset``
+    against ``dataset`` once both are built); :class:`SweepError` names the trial and the
+    bad setting."""
+    exp, where = trial.experiment, f"trial {trial.name!r}"
+    test = dataset
+    if test_dataset is not None:
+      if test_dataset.digest is not None and dataset.digest is not None:
+        check_test_dataset(dataset, test_dataset)
+      test = test_dataset
+    noise = resolve_noise(exp, where)
+    try:
+      table_config = config_lib.apply_overrides(tables_lib.TableConfig(), exp.tables_set)
+      eval_config = config_lib.apply_overrides(EvalConfig(), exp.evaluate_set)
+    except config_lib.ConfigError as e:
+      raise SweepError(f"{where}: {e}") from e
+    return cls(trial, dataset, test, noise, table_config, eval_config)
+
+  @property
+  def exp(self) -> ExperimentConfig:
+    return self.trial.experiment
+
+  @property
+  def where(self) -> str:
+    """How errors name the trial."""
+    return f"trial {self.trial.name!r}"
+
+  @property
+  def splits(self) -> tuple[str, ...]:
+    """The test splits the dump and the evaluation read, in :data:`SPLITS` order."""
+    return tuple(s for s in SPLITS if s in self.exp.splits)
+
+  def tables_for(self, camera: str, ds: DatasetRef | None = None) -> TablesStage:
+    """The grasp-table stage of ``camera`` on ``ds`` (default ``dataset``), planned once."""
+    ds = self.dataset if ds is None else ds
+    key = camera if ds is self.dataset else f"{camera} (test_dataset)"
+    if key not in self.tables:
+      self.tables[key] = TablesStage(ds, camera, self.table_config)
+    return self.tables[key]
+
+  def train_config(self) -> Any:
+    """The train config file's config with the trial's overrides, train camera and seed."""
+    exp = self.exp
+    cfg = resolve_train_config(exp.train_config, exp.train_set)
+    return _set(_set(cfg, TRAIN_CAMERA, exp.train_camera), TRAIN_SEED, exp.seed)
+
+  def train_stage(self) -> TrainStage:
+    """The train stage of the trial's model on ``dataset`` (reading the train camera's grasp
+    tables when its config has a tables folder)."""
+    cfg = self.train_config()
+    tables = self.tables_for(self.exp.train_camera) if _has_field(cfg, TRAIN_TABLES) else None
+    return TrainStage(self.dataset, tables, cfg)
+
+  def dump_config(self, model_config=None, image_wh: tuple[int, int] = (384, 288),
+                  grid_sets: tuple[str, ...] = ()) -> Any:
+    """The dump's :class:`graspjax.inference.DumpConfig`: the trial's source, test camera,
+    seed and frames; ``model_config`` the AVN's (its size, V and A), or ``image_wh`` and
+    ``grid_sets`` (``num_views=..``, ``num_angles=..``) for untrained candidates, before
+    the trial's ``dump_set``."""
+    exp = self.exp
+    try:
+      return inference.resolve_dump_config(
+        exp.source, exp.test_camera, list(grid_sets) + list(exp.dump_set),
+        model_config=model_config, image_wh=image_wh, seed=exp.seed, frames=exp.frames,
+        frame_stride=exp.frame_stride)
+    except config_lib.ConfigError as e:
+      raise SweepError(f"{self.where}: dump settings: {e}") from e
+
+
+@dataclasses.dataclass(frozen=True)
+class SourcePlan:
+  """What a trial's candidate source adds to its dump: the dump's config, the train stage of
+  its model (None: a given checkpoint, or no model), that checkpoint, and the test camera's
+  grasp tables it reads (the ground-truth source)."""
+
+  dump_config: Any  # graspjax.inference.DumpConfig
+  train: TrainStage | None = None
+  checkpoint: str = ""
+  tables: TablesStage | None = None
+
+
+def _plan_avn(inputs: TrialInputs) -> SourcePlan:
+  """The AVN's AVH + FAS: the AVN the trial's train stage trains, or its ``checkpoint``; the
+  dump takes the model's image size, V, A and frame handling."""
+  exp = inputs.exp
+  if exp.checkpoint:
+    try:
+      model_config = avn_trainer.load_run_config(exp.checkpoint)
+    except FileNotFoundError as e:
+      raise SweepError(f"{inputs.where}: checkpoint: {e}") from e
+    return SourcePlan(inputs.dump_config(model_config=model_config), checkpoint=exp.checkpoint)
+  train = inputs.train_stage()
+  return SourcePlan(inputs.dump_config(model_config=train.train_config), train=train)
+
+
+def _plan_comparator(inputs: TrialInputs) -> SourcePlan:
+  """A comparator (:data:`graspjax.registry.PREDICTORS`): the model the trial's train stage
+  trains from its train config, or its ``checkpoint``; its own config decodes (``dump_set``
+  overrides it)."""
+  exp = inputs.exp
+  if exp.checkpoint:
+    return SourcePlan(inputs.dump_config(), checkpoint=exp.checkpoint)
+  train = inputs.train_stage()
+  return SourcePlan(inputs.dump_config(), train=train)
+
+
+def _plan_random(inputs: TrialInputs) -> SourcePlan:
+  """Random orientations + FAS, no model: with ``candidates_like_train`` on the AVH grid the
+  train config's AVN works at (its image size, V and A), else at 384x288 with the detector's
+  defaults."""
+  exp = inputs.exp
+  if not exp.candidates_like_train:
+    return SourcePlan(inputs.dump_config())
+  cfg = inputs.train_config()
+  return SourcePlan(inputs.dump_config(
+    image_wh=tuple(int(x) for x in cfg.data.image_wh),
+    grid_sets=(f"num_views={cfg.model.num_views}", f"num_angles={cfg.model.num_angles}")))
+
+
+def _plan_gt(inputs: TrialInputs) -> SourcePlan:
+  """The ground-truth AVH + FAS (an orientation oracle): candidates as for random, the AVH
+  rasterised from the test camera's grasp tables of the test dataset."""
+  plan = _plan_random(inputs)
+  return dataclasses.replace(plan, tables=inputs.tables_for(inputs.exp.test_camera, inputs.test))
+
+
+SOURCE_PLANNERS: dict[str, Callable[[TrialInputs], SourcePlan]] = {
+  "avn": _plan_avn, "gt": _plan_gt, "random": _plan_random}
+"""Candidate source -> the planner of its part of a trial; every other source is a
+comparator (:func:`_plan_comparator`)."""
+
+
+def _plan_test_data(inputs: TrialInputs) -> tuple[NoisyStage | None, Any, Any]:
+  """The noisy copy of the test depth (None when the trial adds no noise) and the two
+  datasets the dump reads: the network's input and the one FAS searches (None: the same),
+  as ``noise_on`` says (``both``: the noisy copy for both, the original study's keys)."""
+  exp, test, noise = inputs.exp, inputs.test, inputs.noise
+  if noise is None:
+    return None, test, None
+  iid = noise.kind == "iid"
+  noisy = NoisyStage(test, exp.test_camera, tuple(sorted(exp.splits)), noise.sigma if iid else 0.0,
+                     exp.noise_seed, exp.frames, exp.frame_stride, noise=None if iid else noise)
+  if exp.noise_on != "both" and exp.source not in inference.DETECTOR_SOURCES:
+    raise SweepError(f"{inputs.where}: noise_on={exp.noise_on}: source {exp.source!r} runs no FAS")
+  network_input, search = {"both": (noisy, None), "network": (noisy, test),
+                           "fas": (test, noisy)}[exp.noise_on]
+  return noisy, network_input, search
+
+
 def plan_trial(trial: ResolvedTrial, dataset: DatasetRef,
                test_dataset: DatasetRef | None = None) -> TrialPlan:
   """The stages of ``trial`` on the (materialised) ``dataset``; reads the train config file.
 
   ``test_dataset`` (None: ``dataset``) is where the noisy copy, the dump, the evaluation
   and the ground-truth source's test tables read; the train stage and its tables read
-  ``dataset`` (:func:`check_test_dataset` checks that both hold the same objects)."""
-  from graspjax import inference  # noqa: PLC0415
-  from graspjax.data.tables import TableConfig  # noqa: PLC0415
-  from graspjax.evaluation.evaluator import EvalConfig  # noqa: PLC0415
+  ``dataset`` (:func:`check_test_dataset` checks that both hold the same objects).
 
-  exp = trial.experiment
-  where = f"trial {trial.name!r}"
-  test = dataset
-  if test_dataset is not None:
-    if test_dataset.digest is not None and dataset.digest is not None:
-      check_test_dataset(dataset, test_dataset)
-    test = test_dataset
-  noisy = None
-  noise = resolve_noise(exp, where)
-  if noise is not None:
-    iid = noise.kind == "iid"
-    noisy = NoisyStage(test, exp.test_camera, tuple(sorted(exp.splits)),
-                       noise.sigma if iid else 0.0, exp.noise_seed, exp.frames, exp.frame_stride,
-                       noise=None if iid else noise)
-  try:
-    table_config = config_lib.apply_overrides(TableConfig(), exp.tables_set)
-    eval_config = config_lib.apply_overrides(EvalConfig(), exp.evaluate_set)
-  except config_lib.ConfigError as e:
-    raise SweepError(f"{where}: {e}") from e
-  tables: dict[str, TablesStage] = {}
-
-  def tables_for(camera: str, ds: DatasetRef = dataset) -> TablesStage:
-    key = camera if ds is dataset else f"{camera} (test_dataset)"
-    if key not in tables:
-      tables[key] = TablesStage(ds, camera, table_config)
-    return tables[key]
-
-  trained = inference.trained(exp.source)
-  needs_train_config = trained and not exp.checkpoint or (not trained and exp.candidates_like_train)
-  train_cfg = None
-  if needs_train_config:
-    train_cfg = resolve_train_config(exp.train_config, exp.train_set)
-    train_cfg = _set(_set(train_cfg, TRAIN_CAMERA, exp.train_camera), TRAIN_SEED, exp.seed)
-  train = None
-  model_config = None
-  if trained:
-    if exp.checkpoint:
-      if exp.source == "avn":
-        from graspjax.avn import trainer as train_lib  # noqa: PLC0415
-
-        try:
-          model_config = train_lib.load_run_config(exp.checkpoint)
-        except FileNotFoundError as e:
-          raise SweepError(f"{where}: checkpoint: {e}") from e
-    else:
-      t = tables_for(exp.train_camera) if _has_field(train_cfg, TRAIN_TABLES) else None
-      train = TrainStage(dataset, t, train_cfg)
-      model_config = train_cfg
-  splits = tuple(s for s in SPLITS if s in exp.splits)
-  image_wh = (384, 288)
-  dump_sets = list(exp.dump_set)
-  if not trained and train_cfg is not None:  # candidates on the AVN's grid
-    image_wh = tuple(int(x) for x in train_cfg.data.image_wh)
-    dump_sets = [f"num_views={train_cfg.model.num_views}",
-                 f"num_angles={train_cfg.model.num_angles}"] + dump_sets
-  try:
-    dump_config = inference.resolve_dump_config(
-      exp.source, exp.test_camera, dump_sets, model_config=model_config if exp.source == "avn" else None,
-      image_wh=image_wh, seed=exp.seed, frames=exp.frames, frame_stride=exp.frame_stride)
-  except config_lib.ConfigError as e:
-    raise SweepError(f"{where}: dump settings: {e}") from e
-  network_input, search = test, None
-  if noisy is not None:
-    if exp.noise_on != "both" and exp.source not in inference.DETECTOR_SOURCES:
-      raise SweepError(f"{where}: noise_on={exp.noise_on}: source {exp.source!r} runs no FAS")
-    network_input, search = {"both": (noisy, None), "network": (noisy, test),
-                             "fas": (test, noisy)}[exp.noise_on]
-  dump = DumpStage(network_input, splits, dump_config, model=train,
-                   checkpoint=exp.checkpoint if trained else "",
-                   tables=tables_for(exp.test_camera, test) if exp.source == "gt" else None,
-                   search_dataset=search)
-  evaluation = EvaluateStage(test, dump, exp.test_camera, splits, eval_config, exp.frames,
-                             exp.frame_stride)
-  return TrialPlan(trial, dataset, noisy, tables, train, dump, evaluation)
+  The trial's candidate source plans its model and dump settings (:data:`SOURCE_PLANNERS`),
+  its noise its test data (:func:`_plan_test_data`); the train and test cameras only
+  choose what those stages read."""
+  inputs = TrialInputs.resolve(trial, dataset, test_dataset)
+  exp = inputs.exp
+  source = SOURCE_PLANNERS.get(exp.source, _plan_comparator)(inputs)
+  noisy, network_input, search = _plan_test_data(inputs)
+  dump = DumpStage(network_input, inputs.splits, source.dump_config, model=source.train,
+                   checkpoint=source.checkpoint, tables=source.tables, search_dataset=search)
+  evaluation = EvaluateStage(inputs.test, dump, exp.test_camera, inputs.splits, inputs.eval_config,
+                             exp.frames, exp.frame_stride)
+  return TrialPlan(trial, dataset, noisy, inputs.tables, source.train, dump, evaluation)
 
 
 # ----------------------------------------------------------------------------- backends
@@ -507,41 +615,34 @@ class Library:
     return self.dataset_builder(preset, out, seed, list(overrides), engine)
 
   def tables(self, dataset: Path, camera: str, config, out: Path) -> dict:
-    from graspjax.data import tables  # noqa: PLC0415
-
-    ds = tables.open_dataset(dataset, camera)
+    ds = tables_lib.open_dataset(dataset, camera)
     scenes = ds.available_scene_ids()
     if not scenes:
       raise SweepError(f"{dataset}: no scene of camera {camera} on disk")
-    reports = tables.build_tables(dataset, camera, scenes, out, config, progress=self.progress)
+    reports = tables_lib.build_tables(dataset, camera, scenes, out, config, progress=self.progress)
     return {"tables": str(out), "scenes": len(reports), "grasps": sum(r["grasps"] for r in reports)}
 
   def train(self, config, workdir: Path) -> dict:
-    from graspjax import registry as models  # noqa: PLC0415
-
     if not self.progress and getattr(config, "progress", False):
       # presentation only: the stage key was computed from the config before this
       config = dataclasses.replace(config, progress=False)
-    result = models.train(config, workdir)
+    result = registry.train(config, workdir)
     return {"workdir": str(workdir), "step": int(result.get("step", 0))}
 
   def dump(self, dataset: Path, scenes, config, out: Path, checkpoint, tables,
            search_dataset: Path | None = None) -> dict:
     """``dataset`` feeds the network; ``search_dataset`` (None: ``dataset``) the depth FAS
-    searches and the cell depths (:func:`graspjax.inference.dump`'s keyword)."""
-    from graspjax import inference  # noqa: PLC0415
-
-    extra = {} if search_dataset is None else {"search_dataset": search_dataset}
+    searches and the cell depths: the dump then reads a
+    :class:`graspjax.sweep.views.SearchDepthView` of the two."""
+    if search_dataset is not None:
+      dataset = SearchDepthView(dataset, search_dataset, config.camera)
     return inference.dump(dataset, scenes, out, config, checkpoint=checkpoint, tables=tables,
-                          progress=self.progress, log=None, **extra)
+                          progress=self.progress, log=None)
 
   def evaluate(self, dataset: Path, camera: str, dump: Path, scenes, frames: int, frame_stride: int,
                config, out: Path) -> dict:
-    from graspjax.data.graspnet import GraspNetDataset  # noqa: PLC0415
-    from graspjax.evaluation import scoring  # noqa: PLC0415
-
-    summary = scoring.score_dump(GraspNetDataset(dataset, camera), dump, scenes, frames, frame_stride,
-                                 config, out, progress=self.progress)
+    summary = scoring.score_dump(graspnet.GraspNetDataset(dataset, camera), dump, scenes, frames,
+                                 frame_stride, config, out, progress=self.progress)
     return {k: summary[k] for k in ("AP", "AP0.8", "AP0.4", "per_split", "per_image", "outcomes",
                                     "seconds")}
 
