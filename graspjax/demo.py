@@ -21,16 +21,23 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 import platform
 import time
 from pathlib import Path
 from typing import NamedTuple
 
+import cv2
+import jax
 import numpy as np
 
 from graspjax import config as config_lib
+from graspjax import geometry, inference
 from graspjax import sweep as sweep_lib
+from graspjax.data import graspnet
+from graspjax.data.frames import network_frame
 from graspjax.io import atomic_write_text
+from graspjax.viz import grippers, report
 
 METHODS = (("AVN(RGB)+FAS", "avn"), ("Random+FAS", "random"), ("GT-AVH+FAS", "gt"))
 
@@ -117,9 +124,6 @@ def predict_avh(checkpoint: Path, rgb: np.ndarray, depth: np.ndarray,
   (:func:`graspjax.data.frames.network_frame`). Returns ``(avh, rgb_network)``: float
   ``(G_H, G_W, V*A)`` confidences and the uint8 network image they cover.
   """
-  from graspjax import inference  # noqa: PLC0415
-  from graspjax.data.frames import network_frame  # noqa: PLC0415
-
   model = inference.load_model(checkpoint)
   rgb_n, depth_n, K_n = network_frame(rgb, depth, K, tuple(int(x) for x in model.config.data.image_wh),
                                      model.config.data.frame)
@@ -127,8 +131,6 @@ def predict_avh(checkpoint: Path, rgb: np.ndarray, depth: np.ndarray,
 
 
 def _frame_for_report(dataset_path: Path, camera: str, splits) -> tuple[int, int, str]:
-  from graspjax.data import graspnet  # noqa: PLC0415
-
   for split in splits:
     scenes = graspnet.split_scene_ids(dataset_path, split)
     if scenes:
@@ -147,9 +149,6 @@ def _dump_grasps(dump_dir: Path, scene: int, camera: str, frame: int) -> np.ndar
 def build_report(cfg: DemoConfig, sweep: sweep_lib.Sweep, results: list[dict], seconds: float,
                  command: str = "graspjax demo") -> Path:
   """Write ``OUT/report.html`` (and ``OUT/scene.glb``) from a finished demo sweep."""
-  from graspjax.data import graspnet  # noqa: PLC0415
-  from graspjax.viz import grippers, report  # noqa: PLC0415
-
   out = Path(cfg.out)
   plans = {p.trial.name: p for p in sweep.plans}
   avn_plan = plans[METHODS[0][0]]
@@ -174,8 +173,6 @@ def build_report(cfg: DemoConfig, sweep: sweep_lib.Sweep, results: list[dict], s
                     f"number = rank", img))
   checkpoint = avn_plan.train.output(ctx) if avn_plan.train is not None else None
   if checkpoint is not None:
-    import cv2  # noqa: PLC0415
-
     avh, rgb_n = predict_avh(checkpoint, rgb, depth, K)
     scale = max(1, 480 // rgb_n.shape[1])
     big = cv2.resize(rgb_n, (rgb_n.shape[1] * scale, rgb_n.shape[0] * scale),
@@ -184,8 +181,6 @@ def build_report(cfg: DemoConfig, sweep: sweep_lib.Sweep, results: list[dict], s
                        f"highest of the {avh.shape[-1]} orientation-class confidences "
                        f"({avh.shape[0]}x{avh.shape[1]} cells; bright = confident)",
                        report.avh_overlay(big, avh)))
-  from graspjax import geometry  # noqa: PLC0415
-
   points = np.asarray(geometry.depth_to_points(depth, K)).reshape(-1, 3)
   colors = rgb.reshape(-1, 3)
   valid = depth.reshape(-1) > 0
@@ -203,8 +198,6 @@ def build_report(cfg: DemoConfig, sweep: sweep_lib.Sweep, results: list[dict], s
   scene_json = report.scene_payload(points[valid], colors[valid], mesh_v, mesh_f, mesh_c,
                                     max_points=cfg.max_points, seed=cfg.seed)
   header, rows = _table_rows(results, cfg.splits)
-  import multiprocessing  # noqa: PLC0415
-
   notes.append(f"Command: {command}. Seed {cfg.seed}. Wall time {seconds:.0f} s on "
                f"{platform.node() or 'this machine'} ({platform.machine()}, "
                f"{multiprocessing.cpu_count()} CPU cores, JAX {_jax_backend()}).")
@@ -244,8 +237,6 @@ def next_steps(cfg: DemoConfig, sweep: sweep_lib.Sweep) -> list[str]:
 
 def _jax_backend() -> str:
   try:
-    import jax  # noqa: PLC0415
-
     return jax.default_backend()
   except Exception:  # noqa: BLE001
     return "unavailable"

@@ -71,6 +71,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
+import jax
+
 
 class EngineError(ValueError):
   """A bad engine spec, or an engine that cannot start (e.g. Ray not installed)."""
@@ -258,9 +260,6 @@ def check_accelerator(resources: Resources, name: str) -> None:
   if want is None:
     return
   kind, count = want
-  # imported here, in the worker, after its thread caps: JAX reads them when it starts
-  import jax  # noqa: PLC0415
-
   try:
     platforms = sorted({d.platform for d in jax.devices()})
     seen = ", ".join(p.upper() for p in platforms)
@@ -444,7 +443,7 @@ class RayEngine:
 
   def _ray(self):
     try:
-      import ray  # noqa: PLC0415  (optional dependency)
+      import ray  # noqa: PLC0415  optional: pip install 'graspjax[ray]'
     except ImportError as e:
       raise EngineError("the ray engine needs Ray: pip install 'graspjax[ray]'") from e
     if not ray.is_initialized():

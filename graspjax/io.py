@@ -32,6 +32,7 @@ import tempfile
 from pathlib import Path
 from typing import IO, Iterator
 
+import cv2
 import numpy as np
 
 _UMASK = os.umask(0o022)
@@ -233,8 +234,6 @@ def atomic_write_image(path: str | os.PathLike, image_rgb) -> Path:
   Raises:
     OSError: naming ``path``, if OpenCV cannot encode the image (e.g. unknown suffix).
   """
-  import cv2
-
   path = Path(path)
   image = np.asarray(image_rgb)
   if image.ndim == 3:

@@ -19,7 +19,11 @@ from __future__ import annotations
 
 import functools
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+from graspjax import geometry
 
 NUM_VIEWS = 300
 """Views of the label grid (the approach of view ``v`` is ``-views()[v]``)."""
@@ -58,9 +62,7 @@ def views(num_views: int = NUM_VIEWS) -> np.ndarray:
   Args:
     num_views: lattice size; the label grid's is :data:`NUM_VIEWS`.
   """
-  from graspjax.geometry import generate_views  # noqa: PLC0415
-
-  return _frozen(generate_views(num_views))
+  return _frozen(geometry.generate_views(num_views))
 
 
 @functools.cache
@@ -88,11 +90,6 @@ def rotations(dtype: type = np.float64) -> np.ndarray:
   Returns: ``dtype`` array ``(NUM_VIEWS, NUM_ANGLES, 3, 3)``, columns approach, closing,
   height.
   """
-  import jax  # noqa: PLC0415
-  import jax.numpy as jnp  # noqa: PLC0415
-
-  from graspjax import geometry  # noqa: PLC0415
-
   dtype = np.dtype(dtype).type
   if dtype is np.float64:
     approach = -views().astype(np.float64)

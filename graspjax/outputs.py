@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any, Iterable
 
+from graspjax import __version__
 
 ENVIRONMENT_PACKAGES = ("jax", "jaxlib", "flax", "optax", "orbax-checkpoint", "grain", "numpy",
                         "scipy", "opencv-python-headless", "trimesh", "embreex", "mujoco")
@@ -56,8 +57,6 @@ def _static_environment() -> dict:
       versions[name] = importlib.metadata.version(name)
     except importlib.metadata.PackageNotFoundError:
       versions[name] = None
-  from graspjax import __version__  # noqa: PLC0415 (graspjax/__init__ imports nothing heavy)
-
   cpu, features = _cpu()
   return {"graspjax": __version__, "python": platform.python_version(),
           "machine": platform.machine(), "system": platform.system(), "cpu": cpu,

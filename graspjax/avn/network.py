@@ -37,6 +37,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+from safetensors.numpy import load_file
 
 from graspjax import geometry
 
@@ -476,8 +477,6 @@ def _read_state_dict(path: str | os.PathLike) -> dict[str, np.ndarray]:
   if not os.path.isfile(path):
     raise FileNotFoundError(f"torchvision ResNet weights: no file {path}")
   if path.endswith(".safetensors"):
-    from safetensors.numpy import load_file
-
     return dict(load_file(path))
   if path.endswith(".npz"):
     with np.load(path) as z:

@@ -18,11 +18,15 @@ Used by :mod:`graspjax.inference` (dumps, predict, the demo).
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
+import scipy.io
 
-import sys
+from graspjax import geometry
+from graspjax.data.pipeline import crop_box
 
 PLAUSIBLE_DEPTH = (0.05, 20.0)  # metres: the median valid depth of a real scene lies here
 TABLETOP_DEPTH = (0.15, 3.0)  # metres: ... and of a tabletop grasping scene, here (else a warning)
@@ -46,8 +50,6 @@ def read_intrinsics(spec: str) -> tuple[np.ndarray, float | None]:
       raise InputError(f"--intrinsics {path}: not a readable .npy ({e})") from e
     factor = None
   elif path.suffix.lower() == ".mat" and path.is_file():
-    import scipy.io
-
     try:
       meta = scipy.io.loadmat(str(path))
     except Exception as e:  # noqa: BLE001
@@ -79,8 +81,6 @@ def read_intrinsics(spec: str) -> tuple[np.ndarray, float | None]:
 
 
 def read_rgb(path) -> np.ndarray:
-  import cv2
-
   path = Path(path)
   if not path.is_file():
     raise InputError(f"--rgb {path}: file does not exist")
@@ -92,8 +92,6 @@ def read_rgb(path) -> np.ndarray:
 
 def read_depth(path, scale: float | None) -> np.ndarray:
   """Depth in metres (float32, 0 = invalid; NaN kept so :func:`check_frame` can refuse it)."""
-  import cv2
-
   path = Path(path)
   if not path.is_file():
     raise InputError(f"--depth {path}: file does not exist")
@@ -196,8 +194,6 @@ def network_crop(image_hw, image_wh, mode: str = "resize") -> tuple[int, int, in
   """The region ``(x0, y0, w, h)`` of a full ``(H, W)`` frame that :func:`network_frame`
   resizes to ``image_wh``: the whole frame (``resize``) or the centred crop of the
   network's aspect ratio (``crop``)."""
-  from graspjax.data.pipeline import crop_box
-
   h, w = image_hw
   if check_mode(mode) == "resize":
     return 0, 0, int(w), int(h)
@@ -208,10 +204,6 @@ def network_frame(rgb, depth, K, image_wh, mode: str = "resize"):
   """The network's view of a frame: the region :func:`network_crop` gives, resized to
   ``image_wh`` (as the training pipeline does): ``(rgb uint8 (linear), depth float32
   (nearest), K float32)``."""
-  import cv2
-
-  from graspjax import geometry
-
   out_w, out_h = image_wh
   x0, y0, cw, ch = network_crop(depth.shape, image_wh, mode)
   rgb_n = cv2.resize(rgb[y0:y0 + ch, x0:x0 + cw], (out_w, out_h), interpolation=cv2.INTER_LINEAR)

@@ -47,9 +47,14 @@ import zipfile
 from pathlib import Path
 from typing import Iterable
 
+import cv2
+import jax
 import numpy as np
+import scipy.io
 
 from graspjax import label_grid
+from graspjax.geometry import quaternion_to_matrix, viewpoint_to_matrix
+from graspjax.grasps import Grasps
 from graspjax.label_grid import GRASP_HEIGHT, SPLITS
 from graspjax.padding import padded_size
 
@@ -291,8 +296,6 @@ def _load_npy(path: Path, shape_tail: tuple | None = None, ndim: int | None = No
 
 
 def _imread(path: Path, what: str) -> np.ndarray:
-  import cv2  # noqa: PLC0415
-
   if not path.is_file():
     raise DatasetError(f"{path}: file does not exist (expected {what})")
   img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -499,8 +502,6 @@ class GraspNetDataset:
     ``cls_indexes`` int32 ``(N,)`` (1-based model ids), ``intrinsic_matrix`` float32
     ``(3, 3)``, ``factor_depth`` float, plus any other variables as stored.
     """
-    import scipy.io  # noqa: PLC0415
-
     path = self.frame_path(scene, "meta", frame)
     if not path.is_file():
       raise DatasetError(f"{path}: file does not exist (expected a .mat meta file)")
@@ -542,8 +543,6 @@ class GraspNetDataset:
     this frame's camera frame (the XML's ``pos_in_world`` / ``ori_in_world``, quaternion
     ``w x y z``), in XML order.
     """
-    from graspjax.geometry import quaternion_to_matrix  # noqa: PLC0415
-
     path = self.frame_path(scene, "annotations", frame)
     if not path.is_file():
       raise DatasetError(f"{path}: file does not exist (expected an annotation XML)")
@@ -669,8 +668,6 @@ class GraspNetDataset:
 
     Returns: :class:`graspjax.grasps.Grasps` (padded to ``size`` when given).
     """
-    from graspjax.grasps import Grasps  # noqa: PLC0415
-
     ids, poses = self.object_poses(scene, frame)
     order = {int(o): i for i, o in enumerate(self.object_ids(scene))}
     collisions = self.collision_labels(scene)
@@ -726,8 +723,6 @@ class GraspNetDataset:
     colors = self.rgb(scene, frame).astype(np.float32) / 255.0
     depths = self.depth_raw(scene, frame)
     if use_inpainting:
-      import cv2  # noqa: PLC0415
-
       depths = depths.copy()
       depths[depths < 200] = 0
       inpainting_mask = (np.abs(depths) < 10).astype(np.uint8)
@@ -759,10 +754,6 @@ class GraspNetDataset:
 
 @functools.cache
 def _rotations_fn():
-  import jax  # noqa: PLC0415
-
-  from graspjax.geometry import viewpoint_to_matrix  # noqa: PLC0415
-
   return jax.jit(viewpoint_to_matrix)
 
 
@@ -786,8 +777,6 @@ def _label_rows(points, v_idx, offsets, mu, pose, obj_id, num_views) -> np.ndarr
   angle[:k] = offsets[:, 0]
   rot = np.asarray(_rotations_fn()(approach, angle))[:k]
   pose = np.asarray(pose, np.float32)
-  from graspjax.grasps import Grasps  # noqa: PLC0415
-
   rot = np.einsum("ij,kjl->kil", pose[:3, :3], rot)
   t = np.asarray(points, np.float32) @ pose[:3, :3].T + pose[:3, 3]
   return Grasps(

@@ -62,13 +62,17 @@ import os
 from pathlib import Path
 from typing import Literal, NamedTuple
 
+import cv2
 import grain
+import jax
 import numpy as np
+from jax.sharding import AxisType, NamedSharding, PartitionSpec
 
 from graspjax import outputs
-from graspjax.avn.labels import LabelConfig, rasterize_avh_numpy
-from graspjax.data import augment
+from graspjax.avn.labels import GraspTable, LabelConfig, rasterize_avh_numpy
+from graspjax.data import augment, tables
 from graspjax.data import store as frame_store
+from graspjax.data.graspnet import GraspNetDataset
 
 
 @dataclasses.dataclass(frozen=True)
@@ -209,8 +213,6 @@ def apply_colour_jitter(rgb: np.ndarray, factors) -> np.ndarray:
 
 
 def _cpu_context():
-  import jax
-
   return jax.default_device(jax.devices("cpu")[0])
 
 
@@ -254,14 +256,10 @@ class LoadFrame(grain.transforms.RandomMap):
   @property
   def dataset(self):
     if self._dataset is None:
-      from graspjax.data.graspnet import GraspNetDataset
-
       self._dataset = GraspNetDataset(self.config.dataset, self.config.camera)
     return self._dataset
 
   def _table(self, scene: int):
-    from graspjax.data import tables
-
     if scene not in self._tables:
       root = self.config.tables or str(Path(self.config.dataset) / "grasp_tables")
       with _cpu_context():
@@ -293,8 +291,6 @@ class LoadFrame(grain.transforms.RandomMap):
     return self.dataset.rgb(scene, frame), self.dataset.depth(scene, frame), None, K, poses[frame]
 
   def random_map(self, record: dict, rng: np.random.Generator) -> dict:
-    import cv2
-
     scene, frame = int(record["scene"]), int(record["frame"])
     rgb, depth, factor, K, pose = self._source_frame(scene, frame)
     out_w, out_h = self.config.image_wh
@@ -339,8 +335,6 @@ class LoadFrame(grain.transforms.RandomMap):
 def _scenes_and_frames(config: PipelineConfig, split: str, store_settings: dict | None = None):
   """``(scenes, [(scene, frame), ...])`` of ``split``: from the dataset on disk, or from a
   frame store's ``store.json`` (``store_settings``, already checked by :func:`check_store`)."""
-  from graspjax.data.graspnet import GraspNetDataset
-
   if store_settings is not None:  # the order the PNG path gives: scenes of the split, frames
     shards = store_settings["shards"]
     pairs = [(int(sh["scene"]), int(f)) for sh in shards for f in (config.frames or sh["frames"])]
@@ -424,8 +418,6 @@ class TableStats(NamedTuple):
 
 def _table_stats(config: PipelineConfig, scenes) -> list[TableStats]:
   """Each scene's :class:`TableStats` (reads only small fields)."""
-  from graspjax.data import tables
-
   root = config.tables or str(Path(config.dataset) / "grasp_tables")
   stats = []
   for s in scenes:
@@ -517,9 +509,6 @@ class DeviceIterator:
     local = next(self.grain_iterator)
     if self.mesh is None:
       return local
-    import jax
-    from jax.sharding import NamedSharding, PartitionSpec
-
     sharding = NamedSharding(self.mesh, PartitionSpec("data"))
     return {k: jax.make_array_from_process_local_data(sharding, np.asarray(v)) for k, v in local.items()}
 
@@ -532,8 +521,6 @@ class DeviceIterator:
 
 def _worker_init(worker_index: int, worker_count: int) -> None:
   # workers decode and augment on the CPU; they must never open the accelerator
-  import jax
-
   jax.config.update("jax_platforms", "cpu")
 
 
@@ -550,8 +537,6 @@ def resolve_num_workers(config: PipelineConfig) -> int:
 
 def _build(config: PipelineConfig, label_config: LabelConfig, split: str, train: bool, mesh,
            process_index: int | None, process_count: int | None):
-  import jax
-
   if config.labels not in ("device", "host", "store"):
     raise ValueError(f"PipelineConfig.labels: expected 'device', 'host' or 'store', got {config.labels!r}")
   pi = jax.process_index() if process_index is None else process_index
@@ -605,11 +590,6 @@ def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None
   the ``table_index`` the pipeline writes. Memory: S x (M x 57 + U x 24) bytes per device
   (53 B per row without orientation sets).
   """
-  import jax
-
-  from graspjax.avn.labels import GraspTable
-  from graspjax.data import tables
-
   scenes, _ = _scenes_and_frames(config, split or config.split)
   scenes = sorted(scenes)
   stats = _table_stats(config, scenes)
@@ -625,8 +605,6 @@ def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None
   if mesh is None:
     store = jax.device_put(host)
   else:
-    from jax.sharding import NamedSharding, PartitionSpec
-
     store = jax.device_put(host, NamedSharding(mesh, PartitionSpec()))
   return store, {int(s): i for i, s in enumerate(scenes)}
 
@@ -642,9 +620,6 @@ def make_mesh(num_devices: int | None = None):
     num_devices: devices of the mesh (the first ones of ``jax.devices()``); default all
       devices of every process.
   """
-  import jax
-  from jax.sharding import AxisType
-
   n = jax.device_count() if num_devices is None else int(num_devices)
   return jax.make_mesh((n,), ("data",), axis_types=(AxisType.Auto,), devices=jax.devices()[:n])
 

@@ -41,10 +41,12 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from graspjax import geometry as geo
 from graspjax import label_grid
 from graspjax.avn.labels import GraspTable, pad_table
+from graspjax.data.graspnet import GraspNetDataset
 from graspjax.io import atomic_open
 
 TABLE_VERSION = 1
@@ -395,8 +397,6 @@ def build_scene_table(dataset, scene: int, config: TableConfig = TableConfig()) 
 
 def open_dataset(root, camera: str):
   """The ``graspjax.data.graspnet.GraspNetDataset`` a table is built from."""
-  from graspjax.data.graspnet import GraspNetDataset
-
   return GraspNetDataset(root, camera)
 
 
@@ -406,8 +406,6 @@ def build_tables(root, camera: str, scenes, out_dir=None, config: TableConfig = 
 
   ``out_dir`` defaults to ``root/grasp_tables``.
   """
-  from tqdm import tqdm
-
   dataset = open_dataset(root, camera)
   out_dir = Path(out_dir) if out_dir is not None else Path(root) / "grasp_tables"
   reports = []

@@ -35,13 +35,20 @@ import dataclasses
 import functools
 import math
 import warnings
+import xml.etree.ElementTree as ET
 from typing import Iterable, Sequence
 
+import jax
 import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+from tqdm import tqdm
 
+from graspjax import grasps as grasps_lib
 from graspjax.evaluation import collision as collision_lib
 from graspjax.evaluation import force_closure as fc
 from graspjax.evaluation import tie_order
+from graspjax.grasps import Grasps
 from graspjax.padding import padded_size
 
 MU_LIST = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
@@ -119,8 +126,6 @@ def _toolkit_transform(points, T):
 
 def read_ply_points(path) -> np.ndarray:
   """Vertices of a ``.ply`` file (what ``o3d.io.read_point_cloud`` returns), float64 ``(N, 3)``."""
-  import trimesh  # noqa: PLC0415
-
   try:
     geom = trimesh.load(str(path), process=False)
   except Exception as e:  # noqa: BLE001
@@ -153,8 +158,6 @@ def load_model(dataset, obj_id: int, voxel_size: float = 0.008):
 
 @functools.cache
 def _load_model_files(ply: str, sdf: str, voxel_size: float):
-  from scipy.spatial import cKDTree  # noqa: PLC0415
-
   pts = voxel_down_sample(read_ply_points(ply), voxel_size)
   return pts, cKDTree(pts), fc.load_sdf(sdf)
 
@@ -259,8 +262,6 @@ def _bad_rows(arr: np.ndarray, tol: float = 1e-3) -> np.ndarray:
 def read_image_grasps(dump, scene: int, camera: str, frame: int, missing_as_empty: bool = False):
   """One dump file as float32 (N, 17) (placeholder row / empty array -> (0, 17)), plus
   the number of rows dropped because they hold NaN/inf or an improper rotation."""
-  from graspjax import grasps as grasps_lib  # noqa: PLC0415
-
   path = grasps_lib.dump_path(dump, scene, camera, frame)
   if not path.is_file():
     if missing_as_empty:
@@ -275,8 +276,6 @@ def read_image_grasps(dump, scene: int, camera: str, frame: int, missing_as_empt
 
 def check_dumps(dump, scenes: Iterable[int], camera: str, frames: Sequence[int]) -> None:
   """Raise :class:`EvaluationError` naming every missing dump file (first 10 shown)."""
-  from graspjax import grasps as grasps_lib  # noqa: PLC0415
-
   missing = [grasps_lib.dump_path(dump, s, camera, f) for s in scenes for f in frames]
   missing = [p for p in missing if not p.is_file()]
   if missing:
@@ -294,8 +293,6 @@ def read_poses(dataset, scene: int, frame: int):
   Same result as ``GraspNetDataset.object_poses`` (tested), without its per-call JAX
   dispatch (this runs 256 times per scene).
   """
-  import xml.etree.ElementTree as ET  # noqa: PLC0415
-
   path = dataset.frame_path(scene, "annotations", frame)
   try:
     top = ET.parse(path).getroot()
@@ -323,10 +320,6 @@ def read_poses(dataset, scene: int, frame: int):
 @functools.cache
 def _jit_batched_nms():
   """:func:`graspjax.grasps.nms` vmapped over images and jitted (built once)."""
-  import jax  # noqa: PLC0415
-
-  from graspjax import grasps as grasps_lib  # noqa: PLC0415
-
   return jax.jit(jax.vmap(grasps_lib.nms, in_axes=(0, None, None)), static_argnums=(1, 2))
 
 
@@ -336,10 +329,6 @@ def batched_nms(arrays: Sequence[np.ndarray], cfg: EvalConfig = EvalConfig()) ->
   Args: ``arrays``: per image (N_i, 17) float32. Returns per image the survivors (K_i, 17)
   sorted by descending score (:func:`graspjax.grasps.nms`).
   """
-  import jax  # noqa: PLC0415
-
-  from graspjax.grasps import Grasps  # noqa: PLC0415
-
   out = [None] * len(arrays)
   todo = [i for i, a in enumerate(arrays) if len(a)]
   for i, a in enumerate(arrays):
@@ -400,8 +389,6 @@ def _clip_width(arr, cfg):
 def _jit_batched_collision(empty_thresh: int):
   """:func:`graspjax.evaluation.collision.gripper_collision` of (N, 17) grasp groups,
   vmapped over groups and jitted (built once per ``empty_thresh``)."""
-  import jax  # noqa: PLC0415
-
   def one(p, m, g):
     return collision_lib.gripper_collision(
       p, g[:, 4:13].reshape(-1, 3, 3), g[:, 13:16], g[:, 1], g[:, 3], point_mask=m,
@@ -421,8 +408,6 @@ def batched_collision(points, point_mask, grasps, cfg: EvalConfig):
   metre) of a finger face or of the grasp space's boundary is decided by those bits
   (tests/test_evaluation_precision.py).
   """
-  import jax  # noqa: PLC0415
-
   fn = _jit_batched_collision(cfg.empty_thresh)
   g_count, n, _ = grasps.shape
   p = points.shape[1]
@@ -557,8 +542,6 @@ def scene_force_closure(selected: list, collisions: list, empties: list, frame_p
 
   Returns per frame ``(K,)`` float64 mu (-1 for collision / empty / no force closure).
   """
-  import jax  # noqa: PLC0415
-
   mus = [np.full(len(s[0]), -1.0) for s in selected]
   with jax.enable_x64(True):
     for o in range(len(models.object_ids)):
@@ -681,8 +664,6 @@ def evaluate(
   frames = list(frames)
   if not missing_as_empty:
     check_dumps(dump, scenes, dataset.camera, frames)
-  from tqdm import tqdm  # noqa: PLC0415
-
   out = []
   for s in tqdm(list(scenes), desc="evaluate", unit="scene", disable=not progress):
     with warnings.catch_warnings():

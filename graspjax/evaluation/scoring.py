@@ -25,9 +25,13 @@ import warnings
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+from tqdm import tqdm
+
 from graspjax import config as config_lib
+from graspjax import engines, outputs
 from graspjax import io as io_lib
-from graspjax import outputs
+from graspjax.data.graspnet import GraspNetDataset
 from graspjax.evaluation import evaluator as ev
 from graspjax.evaluation import report
 
@@ -127,8 +131,6 @@ class _SceneJob:
 
 
 def _score_scene(job: _SceneJob):
-  from graspjax.data.graspnet import GraspNetDataset  # noqa: PLC0415
-
   with warnings.catch_warnings():
     warnings.simplefilter("ignore", UserWarning)
     return ev.evaluate_scene(GraspNetDataset(job.root, job.camera), job.dump, job.scene,
@@ -139,8 +141,6 @@ def per_image(results, frame_ids) -> dict:
   """Per test split, every image's AP / AP0.8 / AP0.4 (percent): ``{split: {"scenes": [...],
   "frames": [...], "AP": [[per frame] per scene], ...}}``, what bootstrap intervals over
   scenes and frames need (:func:`graspjax.sweep.results.bootstrap_interval`)."""
-  import numpy as np  # noqa: PLC0415
-
   mu = list(ev.MU_LIST)
   out = {}
   for name, rng in report.SPLIT_RANGES.items():
@@ -189,10 +189,6 @@ def score_dump(dataset, dump: str | Path, scenes: Sequence[int], frames: int = 0
 def _score(dataset, dump, scenes, frame_ids, config, out, missing_as_empty, progress,
            engine) -> dict:
   """:func:`score_dump` once the frames are known (and ``out`` locked)."""
-  from tqdm import tqdm  # noqa: PLC0415
-
-  from graspjax import engines  # noqa: PLC0415
-
   start = time.perf_counter()
   engine = engines.make_engine(engine)
   if engine.workers == 1:

@@ -48,6 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from graspjax.avn import network as avn
+from graspjax.planar.initializers import init_from_one_draw, normal_like
 from graspjax.planar.rectangles import Rects
 
 NUM_ANGLE_CLASSES = 19
@@ -284,8 +285,6 @@ class ChuDetector(nn.Module):
 def init(rng: jax.Array, config: ChuConfig, image_hw=(144, 256)) -> dict:
   """Fresh variables ``{'params', 'batch_stats'}`` for ``(H, W)`` inputs (one random draw;
   uniform variables with the scales of torchvision's normal init: a stated simplification)."""
-  from graspjax.planar.initializers import init_from_one_draw, normal_like
-
   h, w = image_hw
   feature_shape(image_hw)
 

@@ -56,6 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from graspjax.avn import network as avn
+from graspjax.planar.initializers import init_from_one_draw, xavier_uniform
 from graspjax.planar.rectangles import Rects
 
 TOTAL_STRIDE = 12
@@ -169,8 +170,6 @@ def _padded_hw(h, w):
 def init(rng: jax.Array, config: GGCNNConfig, image_hw=(108, 192)) -> dict:
   """Fresh variables ``{'params': ...}`` (Xavier-uniform kernels as GG-CNN, zero biases),
   all kernels from one random draw (:mod:`graspjax.planar.initializers`)."""
-  from graspjax.planar.initializers import init_from_one_draw, xavier_uniform
-
   ph, pw = _padded_hw(*image_hw)
   v = init_from_one_draw(GGCNN(config), rng, xavier_uniform, jnp.zeros((1, ph, pw, 1), jnp.float32))
   return {"params": v["params"]}

@@ -46,6 +46,7 @@ import numpy as np
 
 from graspjax import geometry
 from graspjax import grasps as grasps_lib
+from graspjax.planar.rectangles import planar_view_mask
 from graspjax.search import fas as fas_lib
 from graspjax.search import released as released_lib
 
@@ -171,8 +172,6 @@ def detect_one(depth, K, avh, config: DetectorConfig, key=None, cell_mask=None) 
     elif config.tie_break > 0:
       avh = avh + config.tie_break * jax.random.uniform(k_tie, avh.shape)
   if config.planar_cone_deg > 0:  # static: the mask is a constant of the compiled detector
-    from graspjax.planar.rectangles import planar_view_mask  # noqa: PLC0415
-
     keep = planar_view_mask(config.num_views, config.num_angles, config.planar_cone_deg)
     avh = jnp.where(jnp.asarray(keep), avh, -jnp.inf)
   if cell_mask is not None:  # e.g. the ground-truth workspace mask (graspjax.inference.FrameConfig)

@@ -13,8 +13,14 @@ the metric calls a grasp good at ``f`` when it neither collides nor is empty and
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
+
+from graspjax.evaluation import evaluator as ev
+from graspjax.sim import run as run_lib
+from graspjax.sim import scene as scene_lib
+from graspjax.sim.attempt import REASONS
 
 METRIC_CLASSES = ("collision", "empty", "no_closure", "closure")
 """Metric verdict per grasp at a friction ``f``: collision, empty, no force closure at
@@ -54,8 +60,6 @@ def metric_verdicts(dataset, scene: int, frame: int, rows) -> Verdicts:
   as the metric does for the grasps it scores. The row index travels in the object-id
   column, which the metric does not read.
   """
-  from graspjax.evaluation import evaluator as ev  # noqa: PLC0415
-
   rows = np.array(rows, np.float32, copy=True).reshape(-1, 17)
   n = len(rows)
   if n == 0:
@@ -89,8 +93,6 @@ def confusion(verdicts: Verdicts, success, reasons, friction: float) -> dict:
   agree), ``precision`` (P(sim ok | metric good)), ``recall`` (P(metric good | sim ok))
   and ``n``.
   """
-  from graspjax.sim.attempt import REASONS  # noqa: PLC0415
-
   success = np.asarray(success, bool)
   reasons = np.asarray(reasons).astype(str)
   cls = verdicts.classes(friction)
@@ -161,11 +163,6 @@ def label_agreement(dataset, scenes, frames, cfg=None, per_frame: int = 200, see
   Returns: :func:`merge` of the per-frame :func:`confusion` results, plus ``seconds``
   (simulation wall time) and ``attempts``.
   """
-  import time  # noqa: PLC0415
-
-  from graspjax.sim import run as run_lib  # noqa: PLC0415
-  from graspjax.sim import scene as scene_lib  # noqa: PLC0415
-
   cfg = cfg or scene_lib.SimConfig()
   parts, sim_seconds, attempts = [], 0.0, 0
   for s in scenes:
@@ -208,8 +205,6 @@ def dump_agreement(dataset, dump, sim_out, scenes, frames, friction: float) -> d
   Raises: FileNotFoundError naming a missing simulated frame; ValueError when a simulated
   frame's rows do not match its dump file's.
   """
-  from graspjax.sim import run as run_lib  # noqa: PLC0415
-
   parts = []
   for s in scenes:
     for f in frames:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import mujoco
 import numpy as np
 
 from graspjax.sim import gripper as gripper_lib
@@ -100,8 +101,6 @@ def _smoothstep(s):
 def approach_clear(scene, rotation, translation) -> str:
   """Sweep the placed, open gripper in from the standoff; ``''`` when clear, else the
   failure reason (``'collision'`` at the grasp pose, ``'approach'`` on the way)."""
-  import mujoco  # noqa: PLC0415
-
   m, d, cfg, ids = scene.model, scene.data, scene.cfg, scene.gripper
   approach = np.asarray(rotation, np.float64)[:, 0]
   t = np.asarray(translation, np.float64)
@@ -132,8 +131,6 @@ def execute(scene, rotation, translation, width: float, depth: float) -> Outcome
 
   Returns: :class:`Outcome`.
   """
-  import mujoco  # noqa: PLC0415
-
   m, d, cfg, ids = scene.model, scene.data, scene.cfg, scene.gripper
   width = float(np.clip(width, 0.0, gripper_lib.OPEN_WIDTH))
   if getattr(cfg, "approach", "open") == "open":

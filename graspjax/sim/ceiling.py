@@ -40,6 +40,8 @@ from typing import Sequence
 
 import numpy as np
 
+from graspjax.sim import agreement
+from graspjax.sim import run as run_lib
 from graspjax.sim import scene as scene_lib
 
 SETTINGS = ("isolated", "clutter")
@@ -117,9 +119,6 @@ def label_ceiling(dataset, scenes: Sequence[int], frames: Sequence[int],
   Returns: ``{"friction", "sampled" (label grasps drawn), "metric_good" (executed),
   "table": {setting: {mode: tabulate(...)}}, "seconds", "config"}``.
   """
-  from graspjax.sim import agreement  # noqa: PLC0415
-  from graspjax.sim import run as run_lib  # noqa: PLC0415
-
   for m in modes:
     if m not in scene_lib.APPROACHES:
       raise ValueError(f"modes: expected {' | '.join(scene_lib.APPROACHES)}, got {m!r}")

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import mujoco
 import numpy as np
 
 from graspjax.gripper import DEPTH_BASE, FINGER_WIDTH, HEIGHT
@@ -37,8 +38,6 @@ from graspjax.gripper import DEPTH_BASE, FINGER_WIDTH, HEIGHT
 
 def matrix_to_quat(R) -> np.ndarray:
   """Rotation matrix ``(3, 3)`` -> unit quaternion ``(w, x, y, z)`` (w >= 0)."""
-  import mujoco  # noqa: PLC0415
-
   q = np.zeros(4)
   mujoco.mju_mat2Quat(q, np.asarray(R, np.float64).reshape(9))
   return q / np.linalg.norm(q)
@@ -119,8 +118,6 @@ class GripperIds:
 
   @classmethod
   def find(cls, model) -> "GripperIds":
-    import mujoco  # noqa: PLC0415
-
     def idx(kind, name):
       i = mujoco.mj_name2id(model, kind, name)
       if i < 0:

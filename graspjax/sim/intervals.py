@@ -15,6 +15,7 @@ Numpy only.
 from __future__ import annotations
 
 import numpy as np
+from scipy import stats
 
 
 def _check(successes, attempts, groups):
@@ -96,8 +97,6 @@ def rate_interval(successes, attempts, groups=None, level: float = 0.95, draws: 
 def wilson_interval(successes: int, attempts: int, level: float = 0.95) -> list:
   """Wilson score interval of ``successes / attempts`` treating attempts as independent
   (for comparison with :func:`rate_interval`); ``[None, None]`` without attempts."""
-  from scipy import stats  # noqa: PLC0415
-
   if attempts == 0:
     return [None, None]
   z = float(stats.norm.ppf(1 - (1 - level) / 2))

@@ -36,10 +36,17 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from tqdm import tqdm
 
-from graspjax.sim.files import frame_path  # noqa: F401  (re-exported: graspjax.sim.run.frame_path)
+from graspjax import engines
+from graspjax import grasps as grasps_lib
+from graspjax.data.graspnet import DatasetError, GraspNetDataset
+from graspjax.evaluation import evaluator as ev
+from graspjax.io import atomic_open, atomic_write_text
 from graspjax.sim import attempt as attempt_lib
 from graspjax.sim import scene as scene_lib
+from graspjax.sim import success as success_lib
+from graspjax.sim.files import frame_path  # noqa: F401  (re-exported: graspjax.sim.run.frame_path)
 
 
 class SimulationError(ValueError):
@@ -52,8 +59,6 @@ def read_frame_grasps(dump, scene: int, camera: str, frame: int) -> np.ndarray:
   Raises: SimulationError naming the file (missing, not (N, 17), NaN/inf, improper
   rotation).
   """
-  from graspjax import grasps as grasps_lib  # noqa: PLC0415
-
   path = grasps_lib.dump_path(dump, scene, camera, frame)
   try:
     return grasps_lib.read_dump(path, validate=True)
@@ -70,9 +75,6 @@ def check_inputs(dataset, dump, scenes: Sequence[int], frames: Sequence[int]) ->
   Raises: SimulationError naming the first bad file (missing dump files: all of them,
   first 10 shown).
   """
-  from graspjax import grasps as grasps_lib  # noqa: PLC0415
-  from graspjax.data.graspnet import DatasetError  # noqa: PLC0415
-
   missing = [grasps_lib.dump_path(dump, s, dataset.camera, f) for s in scenes for f in frames]
   missing = [p for p in missing if not p.is_file()]
   if missing:
@@ -106,8 +108,6 @@ def top_k_rows(rows, models, poses, k: int, eval_cfg=None) -> np.ndarray:
 
   Returns: int ``(<= k,)`` row indices.
   """
-  from graspjax.evaluation import evaluator as ev  # noqa: PLC0415
-
   rows = np.array(rows, np.float32, copy=True).reshape(-1, 17)
   if not len(rows):
     return np.zeros(0, np.int64)
@@ -172,8 +172,6 @@ def simulate_rows(scene, camera_to_world, rows, attempt_mask=None, progress=None
 
 def write_frame(path, result: FrameResult) -> Path:
   """Write a :class:`FrameResult` atomically as ``.npz`` (no pickled objects)."""
-  from graspjax.io import atomic_open  # noqa: PLC0415
-
   path = Path(path)
   with atomic_open(path, "wb") as f:
     np.savez(f, success=result.success, reason=result.reason.astype("<U16"),
@@ -196,9 +194,6 @@ def simulate_scene(dataset, dump, scene: int, frames: Sequence[int],
   'attempt_seconds', 'success_at_k'}`` (the last: per frame sim-success@``top_k``,
   :func:`graspjax.sim.success.image_success_at_k`; empty without ``top_k``).
   """
-  from graspjax.sim import success as success_lib  # noqa: PLC0415
-  from graspjax.evaluation import evaluator as ev  # noqa: PLC0415
-
   frames = [int(f) for f in frames]
   counts = {r: 0 for r in attempt_lib.REASONS}
   start = time.perf_counter()
@@ -250,8 +245,6 @@ class _SceneJob:
 
 
 def _run_scene_job(job: _SceneJob) -> dict:
-  from graspjax.data.graspnet import GraspNetDataset  # noqa: PLC0415
-
   return simulate_scene(GraspNetDataset(job.root, job.camera), job.dump, job.scene,
                         job.frames, job.cfg, job.top_k, job.out, cache_dir=job.cache_dir)
 
@@ -281,10 +274,6 @@ def simulate(dataset, dump, scenes: Sequence[int], frames: Sequence[int],
   ``attempt_seconds`` (summed over scenes), ``attempts_per_second`` (per process:
   attempts / attempt_seconds), ``throughput`` (attempts / wall seconds), ``config``.
   """
-  from tqdm import tqdm  # noqa: PLC0415
-
-  from graspjax import engines  # noqa: PLC0415
-
   scenes, frames = [int(s) for s in scenes], [int(f) for f in frames]
   if not frames:
     raise SimulationError("no frames selected")
@@ -326,13 +315,9 @@ def simulate(dataset, dump, scenes: Sequence[int], frames: Sequence[int],
     "config": dataclasses.asdict(cfg),
   }
   if top_k:
-    from graspjax.sim import success as success_lib  # noqa: PLC0415
-
     values = np.asarray([x["success_at_k"] for x in results], np.float64)
     summary["success_at_k"] = success_lib.summarise(values, scenes, frames)
     summary["per_image_success_at_k"] = values.tolist()
   if out is not None:
-    from graspjax.io import atomic_write_text  # noqa: PLC0415
-
     atomic_write_text(Path(out) / "summary.json", json.dumps(summary, indent=1) + "\n")
   return summary

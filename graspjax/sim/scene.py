@@ -28,12 +28,13 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
+from graspjax.data.graspnet import DatasetError
 from graspjax.sim import gripper as gripper_lib
 from graspjax.sim import shapes
 from graspjax.sim.gripper import matrix_to_quat  # noqa: F401  (also used by callers of scene)
-
 
 APPROACHES = ("open", "grasp_width")
 """Values of :attr:`SimConfig.approach`."""
@@ -222,8 +223,6 @@ class Scene:
   """
 
   def __init__(self, objects: list[ObjectModelInfo], poses, cfg: SimConfig, object_ids=None):
-    import mujoco  # noqa: PLC0415
-
     self.cfg = cfg
     self.object_ids = np.asarray(object_ids if object_ids is not None else range(len(objects)))
     xml = scene_xml(objects, poses, cfg)
@@ -270,8 +269,6 @@ def load_scene(dataset, scene: int, frame: int, cfg: SimConfig = SimConfig(),
 
   Raises: SceneError / DatasetError naming the missing or malformed file.
   """
-  from graspjax.data.graspnet import DatasetError  # noqa: PLC0415
-
   ids, poses = dataset.object_poses(scene, frame)
   cam_to_world = frame_to_world(dataset, scene, frame)
   infos = []

@@ -46,6 +46,10 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull
+
+from graspjax.io import atomic_open
 
 PRIMITIVES = ("box", "cylinder", "ellipsoid", "capsule", "sphere", "mesh")
 
@@ -197,8 +201,6 @@ def hull_vertices(points, max_vertices: int = 400) -> np.ndarray:
   """Vertices of the convex hull of ``points (N, 3)``; when there are more than
   ``max_vertices``, a deterministic farthest-point subset of them (its hull lies inside
   the full hull and touches it at every kept vertex)."""
-  from scipy.spatial import ConvexHull  # noqa: PLC0415
-
   p = np.asarray(points, np.float64).reshape(-1, 3)
   v = p[ConvexHull(p).vertices]
   if len(v) <= max_vertices:
@@ -336,7 +338,7 @@ def file_digest(path) -> str:
 def _run_coacd(vertices, faces, threshold: float, seed: int) -> list[np.ndarray]:
   """CoACD's convex parts of a mesh: a list of ``(K, 3)`` vertex arrays."""
   try:
-    import coacd  # noqa: PLC0415
+    import coacd  # noqa: PLC0415  optional: pip install 'graspjax[sim]'
   except ImportError as e:
     raise ShapeError("no family parameters for exact pieces, and CoACD (pip install coacd) is "
                      "not installed for a convex decomposition") from e
@@ -370,8 +372,6 @@ def _read_decomposition(path: Path) -> list[Piece] | None:
 
 
 def _write_decomposition(path: Path, pieces: list[Piece]) -> None:
-  from graspjax.io import atomic_open  # noqa: PLC0415
-
   with atomic_open(path, "wb") as f:
     np.savez(f, count=np.int64(len(pieces)),
              **{f"piece_{k}": p.vertices for k, p in enumerate(pieces)})
@@ -430,8 +430,6 @@ def load_mesh(ply_path):
   Raises: ShapeError naming the file: missing, unreadable, or points only with no
   ``textured.obj`` beside it (the message names the file it needs).
   """
-  import trimesh  # noqa: PLC0415
-
   ply_path = Path(ply_path)
   if not ply_path.is_file():
     raise ShapeError(f"{ply_path}: file does not exist (expected the model's mesh)")
@@ -526,8 +524,6 @@ def _quat_to_matrix(q):
 
 def contains(pieces, points) -> np.ndarray:
   """Bool ``(N,)``: ``points (N, 3)`` inside the union of ``pieces`` (for tests and checks)."""
-  from scipy.spatial import ConvexHull  # noqa: PLC0415
-
   p = np.asarray(points, np.float64).reshape(-1, 3)
   out = np.zeros(len(p), bool)
   for pc in pieces:

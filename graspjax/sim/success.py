@@ -14,14 +14,20 @@ of their own). Its 95% interval is the percentile bootstrap of
 :func:`graspjax.sweep.results.bootstrap_interval`: scenes resampled within each split,
 frames within each drawn scene.
 
-Numpy only; reads the outputs of :func:`graspjax.sim.run.simulate`.
+Numpy only (no simulation); reads the outputs of :func:`graspjax.sim.run.simulate`.
 """
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from graspjax.evaluation.report import SPLIT_RANGES
+from graspjax.sim.files import frame_path
+from graspjax.sweep.results import bootstrap_interval
 
 
 def image_success_at_k(success, rank, k: int) -> float:
@@ -47,8 +53,6 @@ def split_groups(scenes: Sequence[int]) -> dict[str, list[int]]:
   """Scene ids by test split (``seen`` / ``similar`` / ``novel``, as the evaluator's
   :data:`graspjax.evaluation.report.SPLIT_RANGES`), others under ``other``; only the
   groups that hold a scene, in that order."""
-  from graspjax.evaluation.report import SPLIT_RANGES  # noqa: PLC0415
-
   groups: dict[str, list[int]] = {}
   for s in scenes:
     name = next((n for n, r in SPLIT_RANGES.items() if int(s) in r), "other")
@@ -64,11 +68,6 @@ def read_success_at_k(out, scenes: Sequence[int], frames: Sequence[int], camera:
   Raises: ValueError naming the file when ``OUT/summary.json`` or a frame's file is
   missing, the run had no ``--top-k`` (or ``K < k``), or a file has no ``rank``.
   """
-  import json  # noqa: PLC0415
-  from pathlib import Path  # noqa: PLC0415
-
-  from graspjax.sim.files import frame_path  # noqa: PLC0415
-
   summary = Path(out) / "summary.json"
   if not summary.is_file():
     raise ValueError(f"{summary}: missing (expected the output of graspjax simulate --top-k)")
@@ -102,8 +101,6 @@ def summarise(values, scenes: Sequence[int], frames: Sequence[int], level: float
   Returns: ``{"success_at_k": percent (mean of the split means), "interval": [lo, hi]
   percent, "per_split": {name: percent}, "images": S * F}``.
   """
-  from graspjax.sweep.results import bootstrap_interval  # noqa: PLC0415
-
   values = 100.0 * np.asarray(values, np.float64).reshape(len(scenes), len(frames))
   index = {int(s): i for i, s in enumerate(scenes)}
   tables, per_split = [], {}

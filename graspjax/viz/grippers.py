@@ -24,7 +24,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
+import matplotlib
 import numpy as np
+import trimesh
 
 from graspjax.gripper import DEPTH_BASE, FINGER_WIDTH, HEIGHT  # the metric's gripper
 from graspjax.io import atomic_write_bytes
@@ -135,8 +138,6 @@ def score_colors(scores, cmap: str = "jet") -> np.ndarray:
   Scores already in [0, 1] are used as they are (so colours compare across images);
   otherwise they are min-max normalised.
   """
-  import matplotlib
-
   s = np.asarray(scores, np.float64).reshape(-1)
   if s.size and (s.min() < 0 or s.max() > 1):
     span = s.max() - s.min()
@@ -161,8 +162,6 @@ def draw_grasps(image_rgb, rotation=None, translation=None, width=None, depth=No
 
   Returns: a new uint8 ``(H, W, 3)`` image.
   """
-  import cv2
-
   img = np.asarray(image_rgb)
   if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
     raise ValueError(f"draw_grasps: image_rgb must be uint8 (H, W, 3), got {img.dtype} {img.shape}")
@@ -230,8 +229,6 @@ def upscale_frame(image_rgb, K,
   """``(image, K, factor)``: the frame enlarged by the smallest whole ``factor`` that makes
   it at least ``min_width`` pixels wide (1 when it already is), and its intrinsics (pixel
   centres kept: ``c' = factor * c + (factor - 1) / 2``)."""
-  import cv2  # noqa: PLC0415
-
   img = np.asarray(image_rgb)
   factor = max(1, -(-int(min_width) // img.shape[1]))
   K = np.asarray(K, np.float64).reshape(3, 3).copy()
@@ -248,9 +245,6 @@ def _colour_bar(height: int, lo: float, hi: float, width: int = 130,
                 cmap: str = "jet") -> np.ndarray:
   """A white panel ``(height, width, 3)`` holding a vertical colour bar from ``lo`` (bottom)
   to ``hi`` (top) with five tick labels and the title "score"."""
-  import cv2  # noqa: PLC0415
-  import matplotlib  # noqa: PLC0415
-
   panel = np.full((height, width, 3), 255, np.uint8)
   top, bottom, x0, x1 = 44, height - 24, 14, 40
   if bottom - top < 20:
@@ -290,8 +284,6 @@ def grasp_picture(image_rgb, grasps, K, top: int = PICTURE_TOP, min_width: int =
 
   Returns: uint8 ``(H', W', 3)`` RGB, ``W' >= min_width + 130``.
   """
-  import cv2  # noqa: PLC0415
-
   img = np.asarray(image_rgb)
   if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
     raise ValueError(f"grasp_picture: image_rgb must be uint8 (H, W, 3), got {img.dtype} "
@@ -380,8 +372,6 @@ def gripper_mesh(rotation, translation, width, depth, height: float = HEIGHT,
 
   Returns: one ``trimesh.Trimesh`` with 3 boxes (12 triangles each) per gripper.
   """
-  import trimesh
-
   rotation = np.asarray(rotation, np.float64).reshape(-1, 3, 3)
   translation = np.asarray(translation, np.float64).reshape(-1, 3)
   n = rotation.shape[0]
@@ -422,8 +412,6 @@ def scene_glb(path, points_or_mesh, colors=None, grasps=None, max_grasps: int | 
 
   Returns: the written path.
   """
-  import trimesh
-
   path = Path(path)
   scene = trimesh.Scene()
   if isinstance(points_or_mesh, trimesh.Trimesh):

@@ -9,16 +9,16 @@ both (save it with :func:`graspjax.io.atomic_write_image`). numpy in, numpy out;
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from graspjax import geometry as geo
+from graspjax.viz.grippers import draw_grasps
 
 
 def avh_overlay(rgb: np.ndarray, avh: np.ndarray, alpha: float = 0.55) -> np.ndarray:
   """uint8 ``(H, W, 3)``: ``rgb`` with ``max_c avh`` (``(G_H, G_W, C)``, values in [0, 1])
   as a jet heatmap; cells with no positive class keep the plain (dimmed) image."""
-  import cv2
-
   rgb = np.asarray(rgb)
   if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
     raise ValueError(f"avh_overlay: rgb must be uint8 (H, W, 3), got {rgb.dtype} {rgb.shape}")
@@ -50,8 +50,6 @@ def draw_cell_classes(image: np.ndarray, avh: np.ndarray, K, depth, num_views: i
     K: ``(3, 3)``; depth: ``(H, W)`` metres (0 invalid).
     num_views, num_angles: V, A of the AVH.
   """
-  from graspjax.viz.grippers import draw_grasps
-
   h, w = image.shape[:2]
   gh, gw, _ = avh.shape
   anchors = np.asarray(geo.class_rotations(num_views, num_angles))

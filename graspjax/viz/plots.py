@@ -8,6 +8,10 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+
 from graspjax.io import atomic_write_bytes
 
 
@@ -20,12 +24,7 @@ def _parse_number(text: str) -> float:
 
 def make_plot(spec, records: list[dict], path: Path) -> None:
   """Render a :class:`PlotSpec` to a PNG at ``path`` (atomic)."""
-  import matplotlib  # noqa: PLC0415
-
   matplotlib.use("Agg")
-  import matplotlib.pyplot as plt  # noqa: PLC0415
-  import numpy as np  # noqa: PLC0415
-
   n = len(spec.splits)
   fig, axes = plt.subplots(1, n, figsize=(4.2 * n + (1.0 if spec.kind == "heatmap" else 0), 3.6),
                            squeeze=False)

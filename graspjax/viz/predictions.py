@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from graspjax import geometry
 from graspjax.io import atomic_write_bytes
 from graspjax.viz import grippers
 
@@ -16,8 +18,6 @@ def save_grasp_picture(path, rgb: np.ndarray, grasps: np.ndarray, K: np.ndarray,
   ``(H, W, 3)`` (intrinsics ``K`` ``(3, 3)``), upscaled to a readable size, with a score
   colour bar and a legend (:func:`graspjax.viz.grippers.grasp_picture`); the frame alone
   (and the legend "0 best of 0 grasps") when there is none."""
-  import cv2  # noqa: PLC0415
-
   img = grippers.grasp_picture(rgb, grasps, K, top=top, title=title)
   ok, buf = cv2.imencode(".png", np.ascontiguousarray(img[..., ::-1]))
   if not ok:
@@ -27,7 +27,5 @@ def save_grasp_picture(path, rgb: np.ndarray, grasps: np.ndarray, K: np.ndarray,
 
 def depth_scene_glb(path, depth: np.ndarray, rgb: np.ndarray, K: np.ndarray, grasps: np.ndarray) -> None:
   """GLB of the frame's back-projected depth (coloured by ``rgb``) with the grippers."""
-  from graspjax import geometry  # noqa: PLC0415
-
   points = np.asarray(geometry.depth_to_points(depth, K)).reshape(-1, 3)
   grippers.scene_glb(path, points, rgb.reshape(-1, 3), grasps if len(grasps) else None)

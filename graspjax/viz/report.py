@@ -18,9 +18,15 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
+import shutil
+import subprocess
+import tempfile
 from pathlib import Path
 from typing import Sequence
 
+import cv2
+import matplotlib
 import numpy as np
 
 from graspjax.io import atomic_write_bytes
@@ -28,8 +34,6 @@ from graspjax.io import atomic_write_bytes
 
 def png_data_uri(image: np.ndarray) -> str:
   """``data:image/png;base64,...`` of a uint8 ``(H, W)`` or ``(H, W, 3)`` RGB image."""
-  import cv2  # noqa: PLC0415
-
   img = np.asarray(image)
   if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
     raise ValueError(f"png_data_uri: expected uint8 (H, W) or (H, W, 3), got {img.dtype} {img.shape}")
@@ -44,8 +48,6 @@ def png_data_uri(image: np.ndarray) -> str:
 def colormap(values: np.ndarray, vmin: float | None = None, vmax: float | None = None,
              cmap: str = "inferno") -> np.ndarray:
   """uint8 RGB ``(..., 3)`` colours of a float array through a matplotlib colormap."""
-  import matplotlib  # noqa: PLC0415
-
   v = np.asarray(values, np.float64)
   lo = np.nanmin(v) if vmin is None else vmin
   hi = np.nanmax(v) if vmax is None else vmax
@@ -62,8 +64,6 @@ def avh_overlay(rgb: np.ndarray, avh: np.ndarray, alpha: float = 0.6) -> np.ndar
     avh: float ``(G_H, G_W, V*A)`` (probabilities or logits) or ``(G_H, G_W)``.
   Returns: uint8 ``(H, W, 3)`` blend of the image and the colour-mapped cell maxima.
   """
-  import cv2  # noqa: PLC0415
-
   avh = np.asarray(avh, np.float32)
   cell = avh.max(axis=-1) if avh.ndim == 3 else avh
   h, w = rgb.shape[:2]
@@ -252,8 +252,6 @@ def write_report(path: str | Path, title: str, figures: Sequence[tuple[str, np.n
 
 def find_browser() -> str | None:
   """A headless-capable Chromium on PATH (chromium, chromium-browser, google-chrome), or None."""
-  import shutil  # noqa: PLC0415
-
   for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
     p = shutil.which(name)
     if p:
@@ -268,10 +266,6 @@ def render_headless(path: str | Path, browser: str | None = None, timeout: float
   Returns ``{"images": (loaded, total), "viewer": "ok <n>" | "none" | None, "dom": str}``.
   With ``screenshot``, also writes a PNG of the page there.
   """
-  import re  # noqa: PLC0415
-  import subprocess  # noqa: PLC0415
-  import tempfile  # noqa: PLC0415
-
   browser = browser or find_browser()
   if browser is None:
     raise FileNotFoundError("no chromium found: install it (scripts/install_browser.sh)")

@@ -17,9 +17,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from graspjax import geometry
+from graspjax.data.graspnet import GraspNetDataset
 from graspjax.io import atomic_write_image
+from graspjax.viz import grippers
 
 
 def frame_ground_truth(dataset, scene: int, frame: int, fric_coef_thresh: float = 0.4,
@@ -36,8 +40,6 @@ def frame_ground_truth(dataset, scene: int, frame: int, fric_coef_thresh: float 
 
   Returns: GraspNet rows in the camera frame of that image.
   """
-  from graspjax import geometry
-
   g = dataset.scene_grasps(scene, frame, fric_coef_thresh=fric_coef_thresh, self_collision=True)
   arr = np.asarray(g.to_array(), np.float32)
   if len(arr) == 0:
@@ -45,8 +47,6 @@ def frame_ground_truth(dataset, scene: int, frame: int, fric_coef_thresh: float 
   if depth is None:
     clean = dataset.camera_dir(scene) / "depth_clean" / f"{frame:04d}.png"
     if clean.is_file():
-      import cv2
-
       depth = cv2.imread(str(clean), cv2.IMREAD_UNCHANGED).astype(np.float32) / 1000.0
     else:
       depth = dataset.depth(scene, frame)
@@ -65,8 +65,6 @@ def frame_ground_truth(dataset, scene: int, frame: int, fric_coef_thresh: float 
 
 
 def _colour_depth(depth: np.ndarray, lo: float, hi: float) -> np.ndarray:
-  import cv2
-
   x = np.clip((depth - lo) / max(hi - lo, 1e-6), 0, 1)
   img = cv2.applyColorMap((x * 255).astype(np.uint8), cv2.COLORMAP_TURBO)[..., ::-1]
   return np.where(depth[..., None] > 0, img, 0).astype(np.uint8)
@@ -80,8 +78,6 @@ def _colour_label(label: np.ndarray) -> np.ndarray:
 
 
 def _title(img: np.ndarray, text: str) -> np.ndarray:
-  import cv2
-
   img = np.ascontiguousarray(img.copy())
   scale = max(0.3, img.shape[1] / 900)
   cv2.putText(img, text, (4, int(14 * scale / 0.4)), cv2.FONT_HERSHEY_SIMPLEX, scale,
@@ -102,11 +98,6 @@ def contact_sheet(root, scene: int, camera: str, frame: int, out, max_grasps: in
 
   Returns: the written path.
   """
-  import cv2
-
-  from graspjax.data.graspnet import GraspNetDataset
-  from graspjax.viz.grippers import draw_grasps
-
   ds = GraspNetDataset(root, camera)
   rgb = ds.rgb(scene, frame)
   label = ds.label(scene, frame)
@@ -114,7 +105,8 @@ def contact_sheet(root, scene: int, camera: str, frame: int, out, max_grasps: in
   if len(gt) > max_grasps:
     gt = gt[np.random.default_rng(seed).choice(len(gt), max_grasps, replace=False)]
   K = ds.camK(scene)
-  drawn = draw_grasps(rgb, grasps=gt, K=K, scores=gt[:, 0], thickness=1) if len(gt) else rgb
+  drawn = (grippers.draw_grasps(rgb, grasps=gt, K=K, scores=gt[:, 0], thickness=1) if len(gt)
+           else rgb)
   depths = {}
   for cam in ("kinect", "realsense"):
     other = GraspNetDataset(root, cam)
@@ -141,9 +133,6 @@ def contact_sheet(root, scene: int, camera: str, frame: int, out, max_grasps: in
 def scene_glb(root, scene: int, camera: str, frame: int, out, max_grasps: int = 100,
               seed: int = 0) -> Path:
   """Write a GLB of the frame's point cloud (camera frame) with sampled ground-truth grasps."""
-  from graspjax.data.graspnet import GraspNetDataset
-  from graspjax.viz import grippers
-
   ds = GraspNetDataset(root, camera)
   points, colors = ds.scene_point_cloud(scene, frame)
   gt = frame_ground_truth(ds, scene, frame)
