@@ -849,3 +849,22 @@ def test_test_dataset_reuses_the_trainings_and_tests_on_its_scenes(fake):
   (more / "dataset.json").unlink()
   with pytest.raises(S.SweepError, match="is synthetic"):
     S.check_test_dataset(ref, test)
+
+
+def test_the_validation_split_is_scored_but_never_averaged_into_the_test_mean():
+  from graspjax.sweep.results import results_to_records  # noqa: PLC0415
+
+  metrics = {"seen": {"AP": 30.0, "AP0.8": 1.0, "AP0.4": 1.0},
+             "novel": {"AP": 10.0, "AP0.8": 1.0, "AP0.4": 1.0},
+             "val": {"AP": 90.0, "AP0.8": 1.0, "AP0.4": 1.0}}
+  rows = results_to_records([{"trial": "t", "labels": {}, "metrics": metrics}])
+  by_split = {r["split"]: r["AP"] for r in rows}
+  assert by_split == {"seen": 30.0, "novel": 10.0, "val": 90.0, "mean": 20.0}
+  only_val = results_to_records([{"trial": "t", "labels": {}, "metrics": {"val": metrics["val"]}}])
+  assert [r["split"] for r in only_val] == ["val"]
+  assert "val" in S.ALL_SPLITS and "val" not in S.SPLITS
+  one = (S.Trial("t", ("source=random",)),)
+  study = S.StudyConfig(name="v", base=S.ExperimentConfig(splits=("val",)), trials=one)
+  assert S.expand_trials(study)[0].experiment.splits == ("val",)
+  with pytest.raises(S.SweepError, match="unknown split 'validation'"):
+    S.expand_trials(S.StudyConfig(name="v", base=S.ExperimentConfig(splits=("validation",)), trials=one))

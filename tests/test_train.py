@@ -19,6 +19,7 @@ def _close(a, b, rtol=1e-4, atol=1e-5):
     np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
 
 
+@pytest.mark.slow  # the default run has the loop's 1 against 4 devices (test_training_loop)
 def test_one_device_and_eight_devices_take_the_same_steps():
   assert jax.device_count() == 8, "conftest sets 8 fake CPU devices"
   results = []

@@ -36,10 +36,10 @@ from graspjax.training import loop
 
 KINDS = ["avn", "softfas", "pointnet", "ggcnn", "chu"]
 DATA_KINDS = {"pointnet", "ggcnn", "chu"}
-# the 4-device and kill/resume cases of the three costliest trainers to compile run with the
-# slow tests; the default run keeps the AVN's and GG-CNN's (the other trainers' own test files
-# still train, resume and restore them through the loop)
-HEAVY = {"softfas", "pointnet", "chu"}
+# the 4-device, kill/resume and NaN cases of the comparators and the soft-FAS fine-tuning run
+# with the slow tests; the default run keeps the AVN's (the loop is one code path; the other
+# trainers' own test files still train, resume and restore them through it)
+HEAVY = {"softfas", "pointnet", "ggcnn", "chu"}
 KINDS_HEAVY_SLOW = [pytest.param(k, marks=pytest.mark.slow) if k in HEAVY else k for k in KINDS]
 
 
@@ -192,7 +192,7 @@ def test_killed_and_restarted_ends_where_an_uninterrupted_run_ends(kind, data, u
   assert steps == [1, 2, 3, 3, 4], steps  # once each, from process 0; step 3 again after the resume
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", KINDS_HEAVY_SLOW)
 def test_a_nan_loss_stops_every_trainer_naming_the_step(kind, data, tmp_path):
   config = make_config(kind, data, steps=3)
   with pytest.raises(loop.NonFiniteLossError, match=r"non-finite training loss nan at step 3 \(workdir .*"

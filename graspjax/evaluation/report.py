@@ -11,8 +11,8 @@ from graspjax.evaluation.evaluator import MU_LIST, summarize
 from graspjax.io import atomic_save_npy, atomic_write_bytes
 from graspjax.label_grid import SPLIT_ALIASES, SPLITS
 
-SPLIT_RANGES = {short: SPLITS[name] for short, name in SPLIT_ALIASES.items()}
-"""Scene ids of the three test splits by their short names (seen, similar, novel)."""
+SPLIT_RANGES = {**{short: SPLITS[name] for short, name in SPLIT_ALIASES.items()}, "val": SPLITS["val"]}
+"""Scene ids of each split a summary reports: the three test splits and the validation split."""
 
 
 def per_mu(precision: np.ndarray) -> dict:

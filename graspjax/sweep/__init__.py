@@ -22,17 +22,17 @@ from graspjax.sweep.results import (bootstrap_interval, default_workdir, differe
                                     markdown_table, results_to_records, seed_difference_interval,
                                     write_study_results)
 from graspjax.sweep.runner import Sweep, TrialJob, run_stage
-from graspjax.sweep.schema import (METRICS, SPLITS, Axis, AxisValue, ExperimentConfig, PlotSpec,
-                                       ResolvedTrial, StudyConfig, SweepError, TableSpec, Trial,
-                                       apply_experiment_overrides, expand_trials, load_study,
-                                       resolve_noise)
+from graspjax.sweep.schema import (ALL_SPLITS, METRICS, SPLITS, Axis, AxisValue, ExperimentConfig,
+                                   PlotSpec, ResolvedTrial, StudyConfig, SweepError, TableSpec, Trial,
+                                   apply_experiment_overrides, expand_trials, load_study,
+                                   resolve_noise)
 from graspjax.sweep.stages import (Context, DatasetRef, DumpStage, EvaluateStage, Library,
                                        NoisyStage, Stage, TablesStage, TrainStage, TrialPlan,
                                        check_test_dataset, plan_trial)
 
 __all__ = [
-  "METRICS", "SPLITS", "Axis", "AxisValue", "Context", "DatasetRef", "DepthNoise", "DumpStage",
-  "EvaluateStage",
+  "ALL_SPLITS", "METRICS", "SPLITS", "Axis", "AxisValue", "Context", "DatasetRef", "DepthNoise",
+  "DumpStage", "EvaluateStage",
   "ExperimentConfig", "Library", "NoisyStage", "PlotSpec", "ResolvedTrial", "Stage", "StudyConfig",
   "Sweep", "SweepError", "TableSpec", "TablesStage", "TrainStage", "Trial", "TrialJob", "TrialPlan",
   "add_depth_noise", "apply_experiment_overrides", "bootstrap_interval", "check_test_dataset",

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from graspjax.io import atomic_write_bytes
-from graspjax.sweep.schema import METRICS, StudyConfig, TableSpec, _safe_name
+from graspjax.sweep.schema import METRICS, SPLITS, StudyConfig, TableSpec, _safe_name
 from graspjax.viz.plots import make_plot
 
 
@@ -137,7 +137,7 @@ def seed_difference_interval(groups_a: list[list[dict]], groups_b: list[list[dic
 
 def results_to_records(results: list[dict]) -> list[dict]:
   """Per-trial results -> flat records ``{trial, <axis>: label, split, AP, AP0.8, AP0.4}``
-  with a ``mean`` split (mean over the trial's splits) added per trial. Trials scored with
+  with a ``mean`` split (mean over the trial's test splits, never ``val``) added per trial. Trials scored with
   per-image results also carry them (``_images``: one per-image table per split), from
   which tables and CSV compute bootstrap intervals."""
   rows = []
@@ -149,11 +149,12 @@ def results_to_records(results: list[dict]) -> list[dict]:
       if split in images:
         row["_images"] = [images[split]]
       rows.append(row)
-    if per_split:
+    tests = {s: m for s, m in per_split.items() if s in SPLITS}  # the validation split stays out
+    if tests:
       row = {"trial": r["trial"], **r["labels"], "split": "mean",
-             **{k: sum(m[k] for m in per_split.values()) / len(per_split) for k in METRICS}}
-      if all(s in images for s in per_split):
-        row["_images"] = [images[s] for s in per_split]
+             **{k: sum(m[k] for m in tests.values()) / len(tests) for k in METRICS}}
+      if all(s in images for s in tests):
+        row["_images"] = [images[s] for s in tests]
       rows.append(row)
   return rows
 

@@ -30,6 +30,10 @@ from graspjax.sweep.errors import SweepError  # noqa: F401  (re-exported)
 from graspjax.sweep.noise import DepthNoise
 
 SPLITS = ("seen", "similar", "novel")
+"""The test splits: a study's default, and what a trial's ``mean`` averages."""
+ALL_SPLITS = SPLITS + ("val",)
+"""Every split a trial may dump and score: the test splits and the validation split (where
+studies choose settings; it never enters the ``mean``)."""
 METRICS = ("AP", "AP0.8", "AP0.4")
 
 
@@ -145,7 +149,7 @@ class TableSpec:
   rows: tuple[str, ...] = ("trial",)
   cols: tuple[str, ...] = ("split", "metric")
   metrics: tuple[str, ...] = METRICS
-  splits: tuple[str, ...] = SPLITS + ("mean",)
+  splits: tuple[str, ...] = SPLITS + ("mean", "val")
   digits: int = 1
 
 
@@ -269,8 +273,8 @@ def expand_trials(study: StudyConfig, overrides: Iterable[str] = ()) -> list[Res
     if exp.source not in inference.sources():
       raise SweepError(f"trial {t.name!r}: source {exp.source!r}: expected one of {inference.sources()}")
     for s in exp.splits:
-      if s not in SPLITS:
-        raise SweepError(f"trial {t.name!r}: unknown split {s!r}; expected one of {SPLITS}")
+      if s not in ALL_SPLITS:
+        raise SweepError(f"trial {t.name!r}: unknown split {s!r}; expected one of {ALL_SPLITS}")
     noise = resolve_noise(exp, f"trial {t.name!r}")
     if noise is not None and exp.noise_on != "both" and exp.source not in inference.DETECTOR_SOURCES:
       raise SweepError(f"trial {t.name!r}: noise_on={exp.noise_on} splits the network input from "

@@ -53,7 +53,7 @@ from graspjax.evaluation import scoring
 from graspjax.evaluation.evaluator import EvalConfig
 from graspjax.sweep import keys as keys_lib
 from graspjax.sweep.noise import DepthNoise, add_depth_noise
-from graspjax.sweep.schema import SPLITS, ExperimentConfig, ResolvedTrial, SweepError, resolve_noise
+from graspjax.sweep.schema import ALL_SPLITS, ExperimentConfig, ResolvedTrial, SweepError, resolve_noise
 from graspjax.sweep.views import SearchDepthView
 
 # dotted fields of a train config the train stage fills in (paths are not in the key)
@@ -450,8 +450,8 @@ class TrialInputs:
 
   @property
   def splits(self) -> tuple[str, ...]:
-    """The test splits the dump and the evaluation read, in :data:`SPLITS` order."""
-    return tuple(s for s in SPLITS if s in self.exp.splits)
+    """The splits the dump and the evaluation read, in :data:`ALL_SPLITS` order."""
+    return tuple(s for s in ALL_SPLITS if s in self.exp.splits)
 
   def tables_for(self, camera: str, ds: DatasetRef | None = None) -> TablesStage:
     """The grasp-table stage of ``camera`` on ``ds`` (default ``dataset``), planned once."""
