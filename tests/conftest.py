@@ -18,26 +18,13 @@ if "xla_force_host_platform_device_count" not in os.environ["XLA_FLAGS"]:
   os.environ["XLA_FLAGS"] += " --xla_force_host_platform_device_count=8"
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-import tempfile
-from pathlib import Path
-
-# Compiled XLA programs go to an on-disk cache shared by the xdist workers and by the
-# command-line subprocesses the tests start: a tiny model that dozens of tests build compiles
-# once, not once per test. The cache is keyed on the program and the jax version, so it is
-# never stale; GRASPJAX_TEST_XLA_CACHE= (empty) turns it off.
-_XLA_CACHE = os.environ.setdefault(
-  "GRASPJAX_TEST_XLA_CACHE", str(Path(tempfile.gettempdir()) / f"graspjax-test-xla-{os.getuid()}"))
-if _XLA_CACHE:
-  os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _XLA_CACHE)
-  os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-  os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-  os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 << 30))
-
 import fcntl
+import json
 import pickle
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -137,14 +124,19 @@ def tiny_dataset(tmp_path_factory) -> Path:
 
   env = os.environ.get("GRASPJAX_TEST_DATASET")
   # under xdist the workers share one copy: the first to arrive makes it, the others wait on
-  # the lock and then find it complete (make_dataset resumes, so a finished one is a no-op)
-  shared = tmp_path_factory.getbasetemp().parent if os.environ.get("PYTEST_XDIST_WORKER") else None
-  root = Path(env) if env else (shared / "tiny_dataset" if shared else tmp_path_factory.mktemp("tiny_dataset"))
+  # the lock and then find it complete (dataset.json has its counts once the run finished)
+  if env:
+    root = Path(env)
+  elif os.environ.get("PYTEST_XDIST_WORKER"):
+    root = tmp_path_factory.getbasetemp().parent / "tiny_dataset"
+  else:
+    root = tmp_path_factory.mktemp("tiny_dataset")
   root.mkdir(parents=True, exist_ok=True)
   with open(root.parent / f".{root.name}.lock", "w") as lock:
     fcntl.flock(lock, fcntl.LOCK_EX)
     try:
-      if env or not (root / "dataset.json").exists():
+      info = root / "dataset.json"
+      if env or not (info.is_file() and "counts" in json.loads(info.read_text())):
         make_dataset(root, get_preset("test"), seed=0, workers=2, progress=False)
     finally:
       fcntl.flock(lock, fcntl.LOCK_UN)

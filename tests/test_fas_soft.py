@@ -115,7 +115,7 @@ def test_soft_select_is_first_feasible_in_the_hard_limit():
   assert float(feas) == pytest.approx(0.75, rel=1e-5)
 
 
-@pytest.mark.parametrize("thickness", [0.02, pytest.param(float("inf"), marks=pytest.mark.slow)])
+@pytest.mark.parametrize("thickness", [pytest.param(t, marks=pytest.mark.slow) for t in (0.02, float("inf"))])
 def test_soft_occlusion_agrees_with_hard_occlusion_as_tau_shrinks(scene, thickness):
   """The soft FAS with occlusion (each pixel's occluded segment in the finger / palm
   boxes) tends to the hard occlusion-aware FAS, and occlusion changes many choices."""

@@ -59,6 +59,7 @@ def test_stream_is_deterministic(setup):
     np.testing.assert_array_equal(again[k], batch[k])
 
 
+@pytest.mark.slow  # the default run resumes through the same loop (test_training_loop)
 def test_checkpoint_round_trip_and_resume(setup, tmp_path):
   cfg, batch = setup
   work = tmp_path / "run"

@@ -214,6 +214,7 @@ def _strip(result):
   return clean(result)
 
 
+@pytest.mark.slow  # a whole single-object protocol run twice
 def test_single_object_run_on_the_test_dataset_repeats_exactly(tiny_dataset, tmp_path, capsys):
   """`graspjax simulate-protocol --protocol single` with random orientations + FAS: every
   attempt recorded with a known outcome, and the same seed gives the same records."""

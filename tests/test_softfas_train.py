@@ -86,6 +86,7 @@ def _soft_part(cfg, batch):
   return state, jax.jit(f)
 
 
+@pytest.mark.slow  # the finite-difference test checks the same gradient
 def test_gradient_reaches_the_avn_and_the_gripper(fixture_batch):
   cfg = softfas_config(variant="dims")
   state, f = _soft_part(cfg, fixture_batch)

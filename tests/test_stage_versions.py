@@ -37,7 +37,8 @@ def _study(dataset: Path):
     dataset=str(dataset), train_config=str(ROOT / "experiments/configs/train_tiny.py"),
     train_set=("steps=6", "log_every=3", "eval_every=0", "checkpoint_every=6", "progress=false",
                "data.batch_size=2", "mesh_shape=[1]", "data.num_workers=0", "data.image_wh=[64,32]",
-               "labels.grid=[8,16]", "model.width=8", "model.decoder_widths=[16,8]"),
+               "labels.grid=[8,16]", "model.width=8", "model.decoder_widths=[16,8]",
+               "eval_split=test_seen"),  # the test preset has no validation scene
     train_camera="realsense", test_camera="realsense", splits=("seen",), frames=1,
     test_depth_noise=0.003, noise_seed=1, dump_set=("top_n=50",))
   # avn: noisy, tables and train; gt: the dump and evaluation kinds, on no trained model

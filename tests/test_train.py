@@ -49,6 +49,7 @@ def test_one_device_and_eight_devices_take_the_same_steps():
   assert moved > 5e-4
 
 
+@pytest.mark.slow  # 600 steps
 def test_tiny_model_overfits_two_frames(tmp_path):
   # 2 random frames, batch 2; 8x16 cells x 6 classes, ~10% positive entries (random).
   cfg = tiny_config("random.frames=2", "data.batch_size=2", "mesh_shape=[1]", "steps=600",

@@ -108,6 +108,7 @@ KILLER = textwrap.dedent("""
 """).format(config=TINY_CONFIG)
 
 
+@pytest.mark.slow  # the default run kills and resumes the AVN in one process (test_training_loop)
 def test_sigkill_and_resume_matches_uninterrupted(reference, tmp_path):
   workdir = tmp_path / "run"
   overrides = TINY_OVERRIDES + RUN
