@@ -42,17 +42,27 @@ def test_the_schedule_warms_up_to_the_scaled_peak():
     tiny_config("bn_statistics=replica").validate()
 
 
+class _Stepper:
+  """One compiled step of ``cfg`` from its fresh initial state, applied to any host batch."""
+
+  def __init__(self, cfg):
+    self.cfg, self.mesh = cfg, train.make_mesh(cfg)
+    state, self.shardings = train.create_state(cfg, self.mesh)
+    self.initial = jax.device_get(state)
+    self.step = train.make_train_step(cfg, self.shardings)
+
+  def __call__(self, host_batch=None):
+    """``(state before, state after, metrics, host batch)`` of one step on ``host_batch``
+    (numpy arrays) or on the first random batch."""
+    if host_batch is None:
+      host_batch = jax.device_get(next(train.random_iterator(self.cfg, self.mesh)))
+    state = jax.device_put(self.initial, self.shardings)  # the step donates its state
+    new, metrics = self.step(state, mesh_lib.global_batch(host_batch, self.mesh), jax.random.key(0))
+    return self.initial, jax.device_get(new), jax.device_get(metrics), host_batch
+
+
 def _one_step(cfg, host_batch=None):
-  """``(state before, state after, metrics, host batch)`` of one step of ``cfg`` from a fresh
-  state, on ``host_batch`` (numpy arrays) or the first random batch."""
-  mesh = train.make_mesh(cfg)
-  state, shardings = train.create_state(cfg, mesh)
-  if host_batch is None:
-    host_batch = jax.device_get(next(train.random_iterator(cfg, mesh)))
-  batch = mesh_lib.global_batch(host_batch, mesh)
-  before = jax.device_get(state)  # the step donates the state
-  new, metrics = train.make_train_step(cfg, shardings)(state, batch, jax.random.key(0))
-  return before, jax.device_get(new), jax.device_get(metrics), host_batch
+  return _Stepper(cfg)(host_batch)
 
 
 # Adam with b1 = b2 = 0 and eps >> |g| updates by -lr * g / (|g| + eps) ~ -(lr / eps) * g:
@@ -73,10 +83,9 @@ def test_per_device_statistics_are_each_shards_own():
   assert jax.device_count() >= 4
   before, after, metrics, batch = _one_step(
     tiny_config("mesh_shape=[4]", "bn_statistics=device", "data.batch_size=8", *SGD_LIKE))
-  shards = []
-  for i in range(4):  # the slow twin: each device's two rows on their own
-    one = tiny_config("mesh_shape=[1]", "bn_statistics=global", "data.batch_size=2", *SGD_LIKE)
-    shards.append(_one_step(one, {k: v[2 * i:2 * i + 2] for k, v in batch.items()}))
+  one = _Stepper(tiny_config("mesh_shape=[1]", "bn_statistics=global", "data.batch_size=2", *SGD_LIKE))
+  # the slow twin: each device's two rows on their own
+  shards = [one({k: v[2 * i:2 * i + 2] for k, v in batch.items()}) for i in range(4)]
   mean = lambda *x: np.mean(np.stack(x), axis=0)  # noqa: E731
   want = jax.tree.map(mean, *[_grads_of(b, a) for b, a, _, _ in shards])
   for g, w in zip(jax.tree.leaves(_grads_of(before, after)), jax.tree.leaves(want)):
