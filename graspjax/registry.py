@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import importlib
 import json
-from pathlib import Path
 
 from etils import epath
 from typing import Any, Callable

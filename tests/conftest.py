@@ -22,7 +22,6 @@ import fcntl
 import json
 import pickle
 import subprocess
-import sys
 import textwrap
 from pathlib import Path
 

@@ -119,7 +119,8 @@ def test_ggcnn_trains_dumps_and_scores_through_the_commands(tmp_path, tiny_datas
   run = tmp_path / "ggcnn"
   assert cli.main(["train", "--config", str(ROOT / "experiments/configs/train_ggcnn_tiny.py"),
                    "--workdir", str(run), "--set", f"data.dataset={tiny_dataset}",
-                   "--set", f"data.tables={tables}", "--set", "steps=2"]) == 0
+                   "--set", f"data.tables={tables}", "--set", "steps=2",
+                   "--set", "eval_split=test_seen"]) == 0  # the test preset has no val scene
   dump = tmp_path / "dump"
   assert cli.main(["dump", "--dataset", str(tiny_dataset), "--camera", "realsense", "--scenes", "100",
                    "--frames", "1", "--source", "ggcnn", "--checkpoint", str(run), "--out", str(dump),

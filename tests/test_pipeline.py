@@ -215,3 +215,12 @@ def test_worker_processes_are_deterministic(mini_dataset):
     np.testing.assert_array_equal(x["table_point"], y["table_point"])
   frames = {(int(s), int(f)) for x in a for s, f in zip(x["scene"], x["frame"])}
   assert len(frames) == 8  # one epoch: every frame once
+
+
+def test_a_dataset_without_validation_scenes_says_what_to_do(mini_dataset):
+  """Trainers evaluate on ``val`` by default; a dataset made before it had none is told how to
+  add them or how to evaluate elsewhere."""
+  cfg = P.PipelineConfig(dataset=str(mini_dataset), camera="kinect")
+  with pytest.raises(ValueError, match=r"split 'val' \(kinect\) has no frames; rerun `graspjax make-dataset`"):
+    P._scenes_and_frames(cfg, "val")
+  assert P._scenes_and_frames(cfg, "train")[0] == [0, 1]

@@ -95,7 +95,7 @@ def test_train_resume_restore_predict(config, tiny_dataset, tables_dir, tmp_path
   data = dataclasses.replace(config.data, dataset=str(tiny_dataset), camera="realsense", tables=str(tables_dir),
                              frames=(0, 1, 2, 3))
   cfg = dataclasses.replace(config, data=data, steps=2, log_every=1, eval_every=0, eval_batches=1,
-                            checkpoint_every=1)
+                            checkpoint_every=1, eval_split="test_seen")  # the test preset has no val
   out = T.train(cfg, tmp_path)
   assert out["step"] == 2 and np.isfinite(out["train"]["loss"])
   lines = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 
-import numpy as np
 
 from graspjax.data import frames
 from graspjax.data.graspnet import GraspNetDataset

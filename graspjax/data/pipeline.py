@@ -346,7 +346,11 @@ def _scenes_and_frames(config: PipelineConfig, split: str, store_settings: dict 
     frames = list(config.frames) if config.frames else ds.frame_ids(s)
     pairs += [(s, f) for f in frames]
   if not pairs:
-    raise ValueError(f"{config.dataset}: split {split!r} ({config.camera}) has no frames")
+    hint = ""
+    if split == "val":  # trainers evaluate on it by default; datasets made before it lack it
+      hint = ("; rerun `graspjax make-dataset` with the dataset's preset (it adds the validation "
+              "scenes), or evaluate elsewhere with --set eval_split=... ('' for none)")
+    raise ValueError(f"{config.dataset}: split {split!r} ({config.camera}) has no frames{hint}")
   return scenes, pairs
 
 
