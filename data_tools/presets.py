@@ -11,14 +11,14 @@ the scene layout, renderer, sensors and collision labels. Presets:
 * ``small``: CPU experiments, GraspNet-like layouts (:data:`SMALL_SCENE`: 6-10 objects
   per scene spread towards the frame's edges): 16 train scenes (4,096 training images per
   camera), 4 validation scenes and 4 scenes per test split, 32 objects (16 train, 8 similar, 8 novel) with 128 grasp points, 320x180 images
-  (generation cost in experiments/RESULTS.md).
+  (generation cost in docs/benchmark.md).
 * ``small_v1``: ``small`` as it was first defined (3-6 objects within 0.14 m of the
   table centre, 2 scenes per test split, ~37 min on 2 cores); earlier results name it.
 * ``standard``: accelerator studies: the full 190 scenes (90 train, 10 validation, 90 test)
   and 88 objects, 640x360.
 
 Every preset keeps 256 frames per scene per camera (graspnetAPI hard-codes 256).
-Measured wall times and sizes are in experiments/RESULTS.md. Any field can be
+Measured wall times and sizes are in docs/benchmark.md. Any field can be
 overridden with dotted ``key=value`` strings (:func:`graspjax.config.apply_overrides`).
 """
 

@@ -26,7 +26,8 @@ def test_tiny_step_agrees_with_torch():
   errs = a["grad_rel_err_by_tensor"]
   assert len(errs) == a["tensors_compared"] > 40
   # every tensor to float32 rounding at the preset's batch of 8 (measured: 2.8e-5 worst,
-  # 6.6e-6 median); at batch 2 the stages before layer4 differ by up to 2.4% (RESULTS.md)
+  # 6.6e-6 median); at batch 2 the stages before layer4 differ by up to 2.4%
+  # (experiments/benchmarks/train_torch.py)
   assert max(errs.values()) < 1e-3 and np.median(list(errs.values())) < 1e-4
   assert a["learning_rate_step0"] > 0
   # Adam's first update is ~lr * sign(g): a gradient component near 0 whose sign differs

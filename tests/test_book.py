@@ -2,11 +2,14 @@
 provenance, resume after a failure, and name every canonical study that exists."""
 
 import json
+import subprocess
 import sys
 
+import numpy as np
 import pytest
 
-from experiments.book import queue
+from experiments.book import queue, write
+from graspjax.sweep import stages
 
 
 @pytest.fixture
@@ -72,3 +75,102 @@ def test_the_canonical_entries_name_studies_that_exist():
     assert (queue.ROOT / study.split(":")[0]).is_file(), study
   with pytest.raises(KeyError, match="no canonical entry 'nope'"):
     queue.entry("nope")
+
+
+# ------------------------------------------------------------------------ the book
+
+
+def _trial(labels: dict, base: float, rng, scenes=(100, 101, 102), frames=(0, 16, 32, 48)) -> dict:
+  """A sweep trial record with per-image tables: AP around ``base`` on every split."""
+  images, metrics = {}, {}
+  for i, split in enumerate(("seen", "similar", "novel")):
+    ap = np.clip(base - 3 * i + rng.normal(0, 2, (len(scenes), len(frames))), 0, 100)
+    table = {"scenes": [s + 30 * i for s in scenes], "frames": list(frames)}
+    for m in ("AP", "AP0.8", "AP0.4"):
+      table[m] = ap.tolist()
+    images[split] = table
+    metrics[split] = {m: float(ap.mean()) for m in ("AP", "AP0.8", "AP0.4")}
+  name = "__".join(f"{k}={v}" for k, v in labels.items())
+  return {"trial": name, "labels": labels, "metrics": metrics, "images": images}
+
+
+@pytest.fixture
+def published(tmp_path):
+  """A published main_small (AVN far above GG-CNN, level with Fang) and nothing else."""
+  rng = np.random.default_rng(0)
+  trials = []
+  for camera in ("realsense", "kinect"):
+    for method, base in (("AVN(RGB)+FAS", 20.0), ("Random+FAS", 2.0), ("GG-CNN", 8.0),
+                         ("Fang et al. (point cloud)", 20.0)):
+      for seed in range(3):
+        trials.append(_trial({"camera": camera, "method": method, "seed": str(seed)}, base, rng))
+  folder = tmp_path / "results" / "main_small"
+  folder.mkdir(parents=True)
+  (folder / "results.json").write_text(json.dumps({"study": "main_small", "trials": trials}))
+  prov = {"commit": "a" * 40, "command": "graspjax sweep experiments/configs/study_main.py:small",
+          "wall_s": 7200, "cpu_s": 14400, "machine": {"cores": 2, "cpu": "test CPU", "memory_gib": 24},
+          "stage_versions": stages.stage_versions()}
+  (folder / "provenance.json").write_text(json.dumps(prov))
+  return write.load_entries(tmp_path / "results")
+
+
+def test_the_book_states_verdicts_from_the_intervals(published, tmp_path):
+  text = write.render(published, bench_dir=tmp_path / "no_benchmarks")
+  assert text.startswith("# Results\n\n**Every number here was measured on graspjax's synthetic benchmark")
+  assert f"Every table comes from commit `{'a' * 12}`." in text
+  lines = text.splitlines()
+  claim = {l.split(":")[0] + ":" + l.split(":")[1]: l for l in lines if l.startswith("- ") and " above " in l}
+  assert claim["- realsense: AVN(RGB)+FAS above GG-CNN"].endswith("**supported**")
+  assert claim["- kinect: AVN(RGB)+FAS above Random+FAS"].endswith("**supported**")
+  assert "inconclusive" in claim["- realsense: AVN(RGB)+FAS above Fang et al. (point cloud)"]
+  # the paper's numbers beside ours, the pending entries with their commands
+  row = next(l for l in lines if l.startswith("| GG-CNN |"))
+  assert "| 15.5 |" in row and "| 13.3 |" in row  # Table I, RealSense seen and similar
+  assert "`python -m experiments.book queue --only cross_small` makes it" in text
+  assert "4.0 CPU-hours, 2.0 h wall on 2 cores of test CPU" in text
+  # the stage versions it was made with still hold; a bump says so
+  bumped = {**published["main_small"].provenance, "stage_versions": {"train": 0}}
+  published["main_small"].provenance = bumped
+  assert "**Stage versions changed since these runs** (train 0 -> 1)" in write.render(published)
+
+
+def test_a_difference_of_identical_rows_is_zero_and_a_drop_pairs_seeds(published):
+  e = published["main_small"]
+  avn = e.select("mean", camera="kinect", method="AVN(RGB)+FAS")
+  assert [r["seed"] for r in avn] == ["0", "1", "2"]
+  d = write.difference(avn, avn)
+  assert d.seeds and d.value == d.lo == d.hi == 0.0
+  assert write.verdict(d) == "inconclusive (the interval holds 0)"
+  gg = e.select("mean", camera="kinect", method="GG-CNN")
+  drops = write.drop(avn, gg)
+  assert len(drops) == 3
+  np.testing.assert_allclose(drops[0]["AP"], avn[0]["AP"] - gg[0]["AP"])
+  assert write.verdict(write.difference(drops, [dict(r, AP=0.0, _images=[
+    {**t, "AP": np.zeros_like(np.asarray(t["AP"])).tolist()} for t in r["_images"]]) for r in drops])) == "supported"
+  assert write.verdict(None) == "not measured"
+
+
+def test_results_md_is_the_book_written_from_its_data():
+  """experiments/RESULTS.md is generated: regenerate it and compare (never edit it by hand:
+  run ``python -m experiments.book write``)."""
+  assert write.BOOK.read_text() == write.render(), \
+    "experiments/RESULTS.md differs from its data: run python -m experiments.book write"
+
+
+def test_a_pinned_commit_runs_in_its_own_worktree(fake_book):
+  parent = queue.git("rev-parse", "HEAD~1")
+  script = ("import json, os, pathlib, sys; d = pathlib.Path(sys.argv[1]); d.mkdir(parents=True, "
+            "exist_ok=True); (d / 'results.json').write_text(json.dumps({'cwd': os.getcwd()}))")
+  queue.ENTRIES = (queue.Entry("first_tiny", (sys.executable, "-c", script, "{workdir}"), ("results.json",), "c"),)
+  try:
+    assert queue.run_queue(commit="HEAD~1", log=lambda *_: None) == 0
+    tree = fake_book / "runs" / parent[:12] / "tree"
+    assert queue.git("-C", str(tree), "rev-parse", "HEAD") == parent
+    published = fake_book / "results" / "first_tiny"
+    assert json.loads((published / "results.json").read_text())["cwd"] == str(tree)
+    assert json.loads((published / "provenance.json").read_text())["commit"] == parent
+    assert queue.state(queue.ENTRIES[0], parent) == "done"
+    assert queue.status_lines(parent)[0].startswith(f"commit {parent[:12]} (HEAD is ")
+  finally:
+    subprocess.run(["git", "worktree", "remove", "--force", str(fake_book / "runs" / parent[:12] / "tree")],
+                   cwd=queue.ROOT, capture_output=True)

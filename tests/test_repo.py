@@ -201,3 +201,46 @@ def test_duplicates_finds_no_pair_between_the_trainers_loops():
 
   pairs = [r for r in rows if in_loop(*r[:3]) and in_loop(*r[3:])]
   assert not pairs, f"the trainers' loops repeat each other: {pairs}"
+
+
+# A round of work, an issue number or a machine's own path has no place in the tree: the
+# history says when a thing was done, and a path of one machine works on no other. The
+# patterns are built from pieces so that this file does not match itself.
+_WORK = "|".join(("sess" + "ion", "rou" + "nd", "iss" + "ue"))
+UNTIED = (
+  (re.compile(rf"(?<![-\w])({_WORK})s? ?#?\d+\b", re.I), "names a round of work or an issue"),
+  (re.compile(r"(?<![\w.])/(work|home|Users)/\w"), "holds an absolute path of a machine"),
+)
+
+
+def tracked_text_files() -> list[Path]:
+  out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+  files = []
+  for name in out.decode().split("\0"):
+    path = ROOT / name
+    if name and path.is_file() and path.suffix not in {".png", ".npy", ".npz", ".glb", ".pkl", ".jpg"}:
+      files.append(path)
+  return files
+
+
+def test_no_file_names_a_round_of_work_an_issue_or_a_machine_path():
+  hits = []
+  for path in tracked_text_files():
+    try:
+      text = path.read_text()
+    except UnicodeDecodeError:
+      continue
+    for pattern, what in UNTIED:
+      for m in pattern.finditer(text):
+        line = text.count("\n", 0, m.start()) + 1
+        hits.append(f"{path.relative_to(ROOT)}:{line}: {what} ({m.group(0)!r})")
+  assert not hits, "\n".join(hits[:40])
+
+
+def test_the_check_catches_each_kind():
+  samples = ("as measured in Sess" "ion 7", "see iss" "ue #12", "rou" "nd 3 of work", "/wo" "rk/data/x",
+             "cd /ho" "me/user")
+  for text in samples:
+    assert any(p.search(text) for p, _ in UNTIED), text
+  for text in ("rounds to 3 decimals", "an issue with 2 cameras", "a/work/b", "runs/book/x", "--rounds 3"):
+    assert not any(p.search(text) for p, _ in UNTIED), text

@@ -5,7 +5,7 @@
 Reads each ``RUN_DIR/metrics.jsonl`` (train and eval records, written by graspjax/avn/trainer.py),
 draws the training loss (left) and the held-out precision@1/5/10 with the chance level of
 the same cells (right), and prints the eval records as a Markdown table (step, split,
-loss, P@1, P@5, P@10, R@10, chance, P@1 / chance) for RESULTS.md.
+loss, P@1, P@5, P@10, R@10, chance, P@1 / chance) for a report.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ Install on a bare accelerator machine (from the repository root; CUDA 12 wheels)
 (the ``cuda`` extra is ``jax[cuda12]``). Then:
 
   .venv/bin/python experiments/benchmarks/device.py --out experiments/results/device_<gpu>.json
-  .venv/bin/python experiments/benchmarks/device.py --smoke --out /tmp/device_smoke.json  # CPU, tiny
+  .venv/bin/python experiments/benchmarks/device.py --smoke --out device_smoke.json  # CPU, tiny
 
 Sections, in this order (each one records its own wall time; one that fails records its
 error and the run goes on; one that would not fit in what is left of ``--budget-s`` is

@@ -8,10 +8,10 @@ one JSON object: per implementation either its steps/s beside C MuJoCo's, with t
 qpos difference after ``--steps`` steps, or the error that stopped it.
 
 MJX must match the MuJoCo it wraps, so run it in an environment with ``mujoco-mjx``
-(e.g. ``python -m venv /tmp/mjx && /tmp/mjx/bin/pip install mujoco-mjx trimesh scipy
+(e.g. ``python -m venv .venv-mjx && .venv-mjx/bin/pip install mujoco-mjx trimesh scipy
 opencv-python-headless``) and this checkout on the path:
 
-  PYTHONPATH=. /tmp/mjx/bin/python experiments/benchmarks/sim_mjx.py --dataset data/synthetic_small
+  PYTHONPATH=. .venv-mjx/bin/python experiments/benchmarks/sim_mjx.py --dataset data/synthetic_small
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Benchmark of the AVN train step: images/s and achieved FLOP/s, JAX vs PyTorch.
 
   .venv/bin/python experiments/benchmarks/train.py [--presets tiny,paper] [--steps 5]
-      [--paper-batch 2] [--torch-python /tmp/torchvenv/bin/python] [--parity resnet50]
+      [--paper-batch 2] [--torch-python .venv-torch/bin/python] [--parity resnet50]
       [--out result.json]
 
 Prints one JSON object. For each preset ('tiny' = experiments/configs/train_tiny.py,

@@ -1,6 +1,6 @@
 """Step-time overhead of the soft-FAS loss (graspjax/avn/softfas_trainer.py) over the AVH-only step.
 
-  nice -n 10 .venv/bin/python experiments/benchmarks/train_softfas.py --dataset /work/data/tiny
+  nice -n 10 .venv/bin/python experiments/benchmarks/train_softfas.py --dataset data/tiny
       --tables TABLES [--config experiments/configs/train_softfas_tiny.py] [--batches 4]
       [--rounds 5] [--steps 3] [--variants avh,,dims] [--out result.json]
 

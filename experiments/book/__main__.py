@@ -1,28 +1,43 @@
-"""``python -m experiments.book status|queue``: the canonical studies at one commit."""
+"""``python -m experiments.book status|queue|write``: the canonical studies at one commit,
+and the results book written from them."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from experiments.book import queue
+from experiments.book import queue, write
 
 
 def main(argv: list[str] | None = None) -> int:
   ap = argparse.ArgumentParser(prog="python -m experiments.book", description=__doc__.splitlines()[0])
   sub = ap.add_subparsers(dest="cmd", required=True)
-  sub.add_parser("status", help="each canonical entry: done at HEAD, stale (another commit) or missing")
   q = sub.add_parser("queue", help="run the entries not done at HEAD, in order (resumable)")
   q.add_argument("--only", action="append", default=[], metavar="NAME", help="run this entry (repeatable)")
   q.add_argument("--engine", default="", help="passed to each sweep (local:N, ray[:ADDRESS])")
   q.add_argument("--allow-dirty", action="store_true",
                  help="run with modified tracked files (a trial run: its provenance says so)")
   q.add_argument("--dry-run", action="store_true", help="print the commands and exit")
+  q.add_argument("--commit", default=None, metavar="REV",
+                 help="run the entries of this commit in a worktree of it (default: HEAD, here)")
+  s = sub.add_parser("status", help="each canonical entry: done at HEAD (or --commit), stale or missing")
+  s.add_argument("--commit", default=None, metavar="REV")
+  w = sub.add_parser("write", help="write experiments/RESULTS.md from the published results")
+  w.add_argument("--check", action="store_true", help="exit 1 when RESULTS.md differs from its data")
   args = ap.parse_args(argv)
-  if args.cmd == "status":
-    print("\n".join(queue.status_lines()))
+  if args.cmd == "write":
+    if args.check:
+      same = write.BOOK.is_file() and write.BOOK.read_text() == write.render()
+      print("experiments/RESULTS.md is up to date" if same else
+            "experiments/RESULTS.md differs from its data: run python -m experiments.book write")
+      return 0 if same else 1
+    changed = write.write()
+    print(f"experiments/RESULTS.md {'rewritten' if changed else 'unchanged'}")
     return 0
-  commit = queue.head_commit()
+  commit = queue.git("rev-parse", args.commit) if args.commit else queue.head_commit()
+  if args.cmd == "status":
+    print("\n".join(queue.status_lines(commit)))
+    return 0
   if args.dry_run:
     todo = [queue.entry(n) for n in args.only] if args.only else [
       e for e in queue.ENTRIES if queue.state(e, commit) != "done"]
@@ -30,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
       print(f"{e.name}: {' '.join(queue.command(e, commit)[2:])}")
     return 0
   try:
-    return queue.run_queue(args.only, allow_dirty=args.allow_dirty, engine=args.engine)
+    return queue.run_queue(args.only, allow_dirty=args.allow_dirty, engine=args.engine, commit=args.commit)
   except (RuntimeError, KeyError, ValueError) as e:
     print(f"python -m experiments.book: {e}", file=sys.stderr)
     return 1

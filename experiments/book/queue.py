@@ -11,6 +11,8 @@ every table of a commit is computed from scratch at that commit.
   python -m experiments.book status          # which entries are done at HEAD
   python -m experiments.book queue           # run what is missing, in order (resumable)
   python -m experiments.book queue --only main_small --engine local:2
+  python -m experiments.book queue --commit REV   # the entries of a pinned commit, in a
+                                                  # worktree of it (main may move on)
 
 An entry is done when its provenance names the current commit; a killed queue resumes at
 the entry it was running (and inside it at the first unfinished stage). The tree must be
@@ -31,6 +33,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from graspjax.sweep import stages
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "experiments" / "results"
@@ -211,14 +215,33 @@ def publish(e: Entry, workdir: Path, record: dict) -> Path:
   return dest
 
 
-def run_entry(e: Entry, commit: str, log=print) -> dict:
-  """Run one entry to completion and publish it; returns its provenance record."""
+def checkout(commit: str) -> Path:
+  """A worktree of ``commit`` (``runs/book/<commit>/tree``, made once, with the repository's
+  ``data/`` linked in), where the queue runs the entries of a commit other than HEAD, so that
+  work on main goes on meanwhile."""
+  tree = ROOT / RUNS / commit[:12] / "tree"
+  if not (tree / ".git").exists():
+    tree.parent.mkdir(parents=True, exist_ok=True)
+    git("worktree", "add", "--detach", str(tree), commit)
+  data = ROOT / "data"  # the datasets the study configs name (data/...), shared, not copied
+  if data.is_dir() and not (tree / "data").exists():
+    (tree / "data").symlink_to(data, target_is_directory=True)
+  return tree
+
+
+def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dict:
+  """Run one entry to completion and publish it; returns its provenance record. ``tree``:
+  the checkout of ``commit`` to run in (None: the repository itself, at ``commit``)."""
   workdir, _ = workdirs(commit, e)
   argv = command(e, commit)
+  cwd, env = ROOT, None
+  if tree is not None:  # the checkout's sources, outputs in the repository's runs/
+    cwd, env = tree, {**os.environ, "PYTHONPATH": f"{tree}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    argv = [str(ROOT / a) if a.startswith("runs/") else a for a in argv]
   log(f"[book] {e.name}: {' '.join(argv[2:] if argv[0] == sys.executable else argv)}")
   before = resource.getrusage(resource.RUSAGE_CHILDREN)
   start, started = time.time(), time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-  proc = subprocess.run(argv, cwd=ROOT)
+  proc = subprocess.run(argv, cwd=cwd, env=env)
   after = resource.getrusage(resource.RUSAGE_CHILDREN)
   if proc.returncode != 0:
     raise RuntimeError(f"{e.name}: the command exited with {proc.returncode}; rerun the queue to "
@@ -230,6 +253,7 @@ def run_entry(e: Entry, commit: str, log=print) -> dict:
     "started": started, "wall_s": round(time.time() - start, 1),
     "cpu_s": round((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), 1),
     "machine": machine(),
+    "stage_versions": stages.stage_versions(),
     "note": "wall and CPU seconds of this entry alone; stages it found already done in the "
             "commit's store (trained by an earlier entry) cost nothing here",
   }
@@ -238,24 +262,32 @@ def run_entry(e: Entry, commit: str, log=print) -> dict:
   return record
 
 
-def run_queue(only=(), allow_dirty: bool = False, engine: str = "", log=print) -> int:
-  if not tree_is_clean() and not allow_dirty:
+def run_queue(only=(), allow_dirty: bool = False, engine: str = "", log=print,
+              commit: str | None = None) -> int:
+  """Run the entries not done at ``commit`` (default HEAD, in the repository, whose tree
+  must be clean; another commit runs in its own worktree, :func:`checkout`)."""
+  head = head_commit()
+  commit = head if commit is None else git("rev-parse", "--verify", f"{commit}^{{commit}}")
+  tree = None if commit == head else checkout(commit)
+  if tree is None and not tree_is_clean() and not allow_dirty:
     log("[book] the tree has modified tracked files: commit them first (the book names the "
-        "commit its numbers come from), or pass --allow-dirty for a trial run")
+        "commit its numbers come from), pass --commit REV to run a committed state in its own "
+        "worktree, or --allow-dirty for a trial run")
     return 2
-  commit = head_commit()
   todo = [entry(n) for n in only] if only else [e for e in ENTRIES if state(e, commit) != "done"]
   for e in todo:
     if engine:
       e = dataclasses.replace(e, argv=(*e.argv, "--engine", engine))
-    run_entry(e, commit, log)
+    run_entry(e, commit, log, tree)
   log(f"[book] {len(todo)} entr{'y' if len(todo) == 1 else 'ies'} run at {commit[:12]}")
   return 0
 
 
 def status_lines(commit: str | None = None) -> list[str]:
-  commit = commit or head_commit()
-  lines = [f"HEAD {commit[:12]}{'' if tree_is_clean() else ' (modified tracked files)'}"]
+  head = head_commit()
+  commit = commit or head
+  lines = [f"HEAD {commit[:12]}{'' if tree_is_clean() else ' (modified tracked files)'}"
+           if commit == head else f"commit {commit[:12]} (HEAD is {head[:12]})"]
   for e in ENTRIES:
     prov = read_provenance(e.name)
     s = state(e, commit)

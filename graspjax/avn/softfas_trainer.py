@@ -1,4 +1,4 @@
-"""Training the AVN through the soft Fast Analytic Search (issue 20, item 2).
+"""Training the AVN through the soft Fast Analytic Search.
 
 The AVN only ranks anchors: a candidate's pose (the cell centre back-projected at the
 cell's robust depth, the class's anchor rotation; :func:`graspjax.search.detector.decode`)

@@ -334,6 +334,15 @@ class EvaluateStage(Stage):
                                 self.frame_stride, self.eval_config, self.output(ctx))
 
 
+STAGE_KINDS: tuple[type[Stage], ...] = (NoisyStage, TablesStage, TrainStage, DumpStage, EvaluateStage)
+
+
+def stage_versions() -> dict[str, int]:
+  """``{kind: declared version}`` of every stage kind (what a results record keeps, so a
+  later checkout can tell whether its stages still compute the same thing)."""
+  return {cls.kind: cls.version for cls in STAGE_KINDS}
+
+
 def split_scenes(dataset: Path, splits) -> list[int]:
   """Scene ids of the test splits present under ``dataset/scenes`` (sorted)."""
   ids = sorted({i for s in splits for i in graspnet.split_scene_ids(dataset, s)})

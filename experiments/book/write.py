@@ -1,0 +1,520 @@
+"""The results book, experiments/RESULTS.md, written from the canonical results.
+
+  python -m experiments.book write            # rewrite experiments/RESULTS.md
+  python -m experiments.book write --check    # exit 1 when the file differs from its data
+
+Every number comes from a file: the canonical entries' ``results.json`` and
+``provenance.json`` under experiments/results/<entry>/ (published by
+``python -m experiments.book queue``), the paper's numbers (:mod:`experiments.book.paper`)
+and the benchmarks' JSON under experiments/benchmarks/results/. An entry not yet published
+shows as pending, with the command that makes it. The book is never edited by hand
+(tests/test_book.py regenerates it and fails on any difference).
+
+Intervals: a cell is the mean over its trials (the training seeds) and test images, with a
+95% percentile bootstrap over test scenes and frames (``graspjax.sweep.results``); a
+difference between two rows is paired over the same images and, where both rows hold the
+same seeds, over seeds too (a two-level bootstrap). A verdict reads the interval of the
+difference the claim is about: supported when it lies on the claimed side of zero,
+contradicted when it lies on the other side, inconclusive when it holds zero.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from experiments.book import paper, queue
+from graspjax.io import atomic_write_bytes
+from graspjax.sweep import results as R
+from graspjax.sweep import stages
+
+BOOK = queue.ROOT / "experiments" / "RESULTS.md"
+BENCHMARKS = queue.ROOT / "experiments" / "benchmarks" / "results"
+SPLITS = paper.SPLITS
+CAMERAS = paper.CAMERAS
+AVN = "AVN(RGB)+FAS"
+FANG = "Fang et al. (point cloud)"
+
+
+# ---------------------------------------------------------------------------- data
+
+
+@dataclasses.dataclass
+class Entry:
+  """One canonical entry as published: its records (``results_to_records``) and provenance."""
+
+  name: str
+  records: list[dict]
+  provenance: dict
+
+  def select(self, split: str, **where: str) -> list[dict]:
+    """The records of ``split`` whose labels match ``where`` (every seed), in seed order."""
+    rows = [r for r in self.records if r["split"] == split
+            and all(str(r.get(k)) == str(v) for k, v in where.items())]
+    return sorted(rows, key=lambda r: str(r.get("seed", "")))
+
+
+def load_entries(results_dir: Path = queue.RESULTS) -> dict[str, Entry]:
+  """The published canonical entries (a folder with results.json and provenance.json)."""
+  out = {}
+  for e in queue.ENTRIES:
+    folder = results_dir / e.name
+    if not (folder / "results.json").is_file() or not (folder / "provenance.json").is_file():
+      continue
+    data = json.loads((folder / "results.json").read_text())
+    out[e.name] = Entry(e.name, R.results_to_records(data["trials"]),
+                        json.loads((folder / "provenance.json").read_text()))
+  return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+  """A mean AP over trials and images with its bootstrap interval (None: no per-image data)."""
+
+  value: float
+  lo: float | None = None
+  hi: float | None = None
+  n: int = 1
+
+  def text(self) -> str:
+    if self.lo is None:
+      return f"{self.value:.1f}"
+    return f"{self.value:.1f} [{self.lo:.1f}, {self.hi:.1f}]"
+
+
+def cell(records: list[dict], metric: str = "AP") -> Cell | None:
+  if not records:
+    return None
+  value = float(np.mean([r[metric] for r in records]))
+  ci = R.cell_interval(records, metric)
+  return Cell(value, *(ci or (None, None)), n=len(records))
+
+
+@dataclasses.dataclass(frozen=True)
+class Difference:
+  """``a - b`` with its paired interval; ``seeds``: whether the seeds were resampled too."""
+
+  value: float
+  lo: float
+  hi: float
+  seeds: bool
+
+  def text(self) -> str:
+    return f"{self.value:+.1f} [{self.lo:+.1f}, {self.hi:+.1f}]"
+
+
+def _groups(records: list[dict]) -> list[list[dict]]:
+  n = len(records[0]["_images"])
+  return [[r["_images"][i] for r in records] for i in range(n)]
+
+
+def difference(a: list[dict], b: list[dict], metric: str = "AP") -> Difference | None:
+  """The paired difference of two cells' records (same split, same images), or None when
+  either lacks per-image results. Equal seed counts: seeds resampled too."""
+  if not a or not b or any("_images" not in r for r in a + b):
+    return None
+  ga, gb = _groups(a), _groups(b)
+  if len(a) == len(b) and len(a) > 1:
+    return Difference(*R.seed_difference_interval(ga, gb, metric), seeds=True)
+  return Difference(*R.difference_interval(ga, gb, metric), seeds=False)
+
+
+def _resampled_means(records: list[dict], metric: str, rng, samples: int) -> np.ndarray:
+  """Bootstrap resamples of the records' mean (scenes, then frames within them, per split)."""
+  groups = _groups(records)
+  stats = np.zeros(samples)
+  for group in groups:
+    values = np.asarray([g[metric] for g in group], np.float64).mean(0)  # (scenes, frames)
+    n_s, n_f = values.shape
+    scenes = rng.integers(0, n_s, (samples, n_s))
+    frames = rng.integers(0, n_f, (samples, n_s, n_f))
+    stats += values[scenes[..., None], frames].mean((1, 2))
+  return stats / len(groups)
+
+
+def unpaired_difference(a: list[dict], b: list[dict], metric: str = "AP") -> Difference | None:
+  """``a - b`` for cells scored on different images (e.g. two test splits): each resampled
+  on its own images, the interval of the difference of the resampled means."""
+  if not a or not b or any("_images" not in r for r in a + b):
+    return None
+  rng = np.random.default_rng(R.BOOTSTRAP_SEED)
+  diff = (_resampled_means(a, metric, rng, R.BOOTSTRAP_SAMPLES)
+          - _resampled_means(b, metric, rng, R.BOOTSTRAP_SAMPLES))
+  lo, hi = np.quantile(diff, [0.025, 0.975])
+  value = float(np.mean([r[metric] for r in a]) - np.mean([r[metric] for r in b]))
+  return Difference(value, float(lo), float(hi), seeds=False)
+
+
+def _minus(a: dict, b: dict, metric: str) -> dict:
+  return {"scenes": a["scenes"], "frames": a["frames"],
+          metric: (np.asarray(a[metric], np.float64) - np.asarray(b[metric], np.float64)).tolist()}
+
+
+def drop(same: list[dict], other: list[dict], metric: str = "AP") -> list[dict]:
+  """Pseudo-records whose per-image values are ``same - other`` seed by seed (a loss of AP
+  on the same images), so that two drops can be compared with :func:`difference`."""
+  if len(same) != len(other):
+    return []
+  out = []
+  for s, o in zip(same, other):
+    if "_images" not in s or "_images" not in o:
+      return []
+    out.append({metric: s[metric] - o[metric],
+                "_images": [_minus(x, y, metric) for x, y in zip(s["_images"], o["_images"])]})
+  return out
+
+
+def verdict(d: Difference | None, sign: int = 1) -> str:
+  """'supported' when the interval lies on the claimed side of zero (``sign``), else
+  'contradicted' or 'inconclusive'."""
+  if d is None:
+    return "not measured"
+  lo, hi = (d.lo, d.hi) if sign > 0 else (-d.hi, -d.lo)
+  if lo > 0:
+    return "supported"
+  if hi < 0:
+    return "contradicted"
+  return "inconclusive (the interval holds 0)"
+
+
+# ------------------------------------------------------------------------ writing
+
+
+class Book:
+  """Accumulates the Markdown and counts the verdicts and difference intervals it reports."""
+
+  def __init__(self, entries: dict[str, Entry]):
+    self.entries = entries
+    self.lines: list[str] = []
+    self.verdicts = 0
+    self.differences = 0
+
+  def add(self, *lines: str) -> None:
+    self.lines.extend(lines)
+
+  def table(self, header: list[str], rows: list[list[str]]) -> None:
+    self.add("| " + " | ".join(header) + " |", "|" + "---|" * len(header))
+    self.add(*("| " + " | ".join(r) + " |" for r in rows))
+    self.add("")
+
+  def entry(self, name: str) -> Entry | None:
+    e = self.entries.get(name)
+    if e is None:
+      self.add(f"*Pending:* `{name}` is not published yet; "
+               f"`python -m experiments.book queue --only {name}` makes it.", "")
+    return e
+
+  def source(self, e: Entry) -> None:
+    p = e.provenance
+    cmd = p.get("command", "")
+    self.add(f"Command: `{cmd}` at commit `{p.get('commit', '?')[:12]}`; "
+             f"{_hours(p.get('cpu_s'))} CPU-hours, {_hours(p.get('wall_s'))} h wall on "
+             f"{_machine(p.get('machine', {}))}.", "")
+
+  def claim(self, text: str, d: Difference | None, sign: int = 1) -> str:
+    self.verdicts += 1
+    if d is not None:
+      self.differences += 1
+    v = verdict(d, sign)
+    shown = "" if d is None else f": {d.text()}{'' if d.seeds else ' (images only)'}"
+    return f"- {text}{shown} - **{v}**"
+
+
+def _hours(seconds) -> str:
+  return "?" if seconds is None else f"{float(seconds) / 3600:.1f}"
+
+
+def _machine(m: dict) -> str:
+  acc = m.get("accelerator", "none")
+  return (f"{m.get('cores', '?')} cores of {m.get('cpu', '?')}, {m.get('memory_gib', '?')} GiB"
+          + ("" if acc == "none" else f", {acc}"))
+
+
+def _paper_cell(method: str, camera: str, split: str) -> str:
+  return f"{paper.TABLE_I[method][camera][split][0]:.1f}"
+
+
+TABLE_I_ROWS = (  # (paper row, our method label)
+  ("Random", "Random+FAS"),
+  ("GG-CNN", "GG-CNN"),
+  ("Chu et al.", "Chu et al."),
+  ("Fang et al.", f"{FANG} + collision detector"),
+  (None, FANG),
+  ("RGBD-Grasp", AVN),
+)
+
+
+def section_header(b: Book) -> None:
+  commits = sorted({e.provenance.get("commit", "?") for e in b.entries.values()})
+  b.add("# Results", "",
+        "**Every number here was measured on graspjax's synthetic benchmark, on CPUs; none on "
+        "GraspNet-1Billion. The benchmark has the dataset's layout, cameras and metric but "
+        "its own objects and scenes, so what carries over to the paper is orderings and "
+        "ratios between methods (who beats whom, by how much relative to the floor), not "
+        "absolute AP.**", "",
+        "This book is written by `python -m experiments.book write` from the results under "
+        "experiments/results/ (made by `python -m experiments.book queue`); do not edit it by "
+        "hand.", "")
+  if not commits:
+    b.add("No canonical entry is published yet: every table below is pending.", "")
+  elif len(commits) == 1:
+    b.add(f"Every table comes from commit `{commits[0][:12]}`.", "")
+  else:
+    b.add("**The tables come from more than one commit** ("
+          + ", ".join(f"`{c[:12]}`" for c in commits) + "): the entries below name theirs.", "")
+  changed = _changed_stage_versions(b.entries)
+  if changed:
+    b.add("**Stage versions changed since these runs** (" + ", ".join(changed)
+          + "): the tables that use those stages no longer describe the code at HEAD; "
+          "rerun the queue.", "")
+
+
+def _changed_stage_versions(entries: dict[str, Entry]) -> list[str]:
+  now = stages.stage_versions()
+  out = set()
+  for e in entries.values():
+    then = e.provenance.get("stage_versions")
+    if then is None:
+      continue
+    out |= {f"{k} {then[k]} -> {v}" for k, v in now.items() if k in then and then[k] != v}
+  return sorted(out)
+
+
+def section_table_i(b: Book) -> None:
+  b.add("## Table I: the detector against its comparators", "")
+  e = b.entry("main_small")
+  if e is None:
+    return
+  b.source(e)
+  for camera in CAMERAS:
+    rows = []
+    for paper_row, ours in TABLE_I_ROWS:
+      cells = [cell(e.select(s, camera=camera, method=ours)) for s in SPLITS]
+      if all(c is None for c in cells):
+        continue
+      row = [ours]
+      for s, c in zip(SPLITS, cells):
+        row += ["-" if paper_row is None else _paper_cell(paper_row, camera, s),
+                "-" if c is None else c.text()]
+      rows.append(row)
+    b.add(f"**{camera}**: AP in the paper / here (mean over seeds [95% interval]).", "")
+    b.table(["method"] + [f"{s} {w}" for s in SPLITS for w in ("paper", "here")], rows)
+  b.add("Claims (differences of the mean AP over the three test splits, seeds paired):", "")
+  claims = []
+  for camera in CAMERAS:
+    avn = e.select("mean", camera=camera, method=AVN)
+    for _, ours in TABLE_I_ROWS[:-1]:
+      other = e.select("mean", camera=camera, method=ours)
+      if other:
+        claims.append(b.claim(f"{camera}: {AVN} above {ours}", difference(avn, other)))
+    novel, seen = e.select("novel", camera=camera, method=AVN), e.select("seen", camera=camera, method=AVN)
+    claims.append(b.claim(f"{camera}: the AVN's AP falls from seen to novel objects",
+                          unpaired_difference(seen, novel)))
+  b.add(*claims, "")
+  random_share = []
+  for camera in CAMERAS:
+    a, r = cell(e.select("mean", camera=camera, method=AVN)), cell(e.select("mean", camera=camera, method="Random+FAS"))
+    if a and r and a.value > 0:
+      random_share.append(f"{camera} {100 * r.value / a.value:.0f}% here, "
+                          f"{100 * paper.mean_ap('Random', camera) / paper.mean_ap('RGBD-Grasp', camera):.0f}% in the paper")
+  if random_share:
+    b.add("Random+FAS keeps, of the AVN's mean AP: " + "; ".join(random_share) + ".", "")
+
+
+def section_cross(b: Book) -> None:
+  b.add("## Cross-camera: trained on one camera, tested on the other", "")
+  e = b.entry("cross_small")
+  if e is None:
+    return
+  b.source(e)
+  rows, claims = [], []
+  for method, ours in (("Fang et al.", FANG), ("RGBD-Grasp", AVN)):
+    for train in CAMERAS:
+      for test in CAMERAS:
+        c = cell(e.select("mean", method=ours, train_camera=train, test_camera=test))
+        p = paper.CROSS[(method, train, test)]
+        rows.append([ours, train, test, f"{sum(p) / 3:.1f}", "-" if c is None else c.text()])
+  b.add("Mean AP over the three test splits, in the paper / here.", "")
+  b.table(["method", "train", "test", "paper", "here"], rows)
+  for test in CAMERAS:
+    other = [c for c in CAMERAS if c != test][0]
+    drops = {m: drop(e.select("mean", method=m, train_camera=test, test_camera=test),
+                     e.select("mean", method=m, train_camera=other, test_camera=test)) for m in (AVN, FANG)}
+    claims.append(b.claim(f"tested on {test}: training on {other} costs {FANG} more AP than the AVN",
+                          difference(drops[FANG], drops[AVN])))
+  b.add(*claims, "")
+
+
+def section_noise(b: Book) -> None:
+  b.add("## Depth noise", "")
+  b.add("The paper adds Gaussian noise of an unstated deviation to the test depth: Fang et al. "
+        f"loses {paper.mean_ap('Fang et al.', 'realsense') - paper.mean_ap('Fang et al. with noise', 'realsense'):.1f} "
+        f"(RealSense) and {paper.mean_ap('Fang et al.', 'kinect') - paper.mean_ap('Fang et al. with noise', 'kinect'):.1f} "
+        "(Kinect) mean AP, RGBD-Grasp "
+        f"{paper.mean_ap('RGBD-Grasp', 'realsense') - paper.mean_ap('RGBD-Grasp with noise', 'realsense'):.1f} and "
+        f"{paper.mean_ap('RGBD-Grasp', 'kinect') - paper.mean_ap('RGBD-Grasp with noise', 'kinect'):.1f}.", "")
+  e = b.entry("noise_small")
+  if e is None:
+    return
+  b.source(e)
+  sigmas = sorted({str(r["noise"]) for r in e.records}, key=float)
+  modalities = sorted({str(r["modality"]) for r in e.records})
+  rows = [[m] + [(lambda c: "-" if c is None else c.text())(cell(e.select("mean", modality=m, noise=s)))
+                 for s in sigmas] for m in modalities]
+  b.add("Mean AP over the test splits by the noise's standard deviation (m):", "")
+  b.table(["input"] + sigmas, rows)
+  claims = []
+  for s in sigmas[1:]:
+    d = {m: drop(e.select("mean", modality=m, noise="0"), e.select("mean", modality=m, noise=s))
+         for m in ("rgb", FANG)}
+    claims.append(b.claim(f"noise {s} m: {FANG} loses more AP than the RGB AVN", difference(d[FANG], d["rgb"])))
+  b.add(*claims, "")
+
+
+def section_robot(b: Book) -> None:
+  b.add("## The robot trials", "",
+        f"The paper: {paper.ROBOT_SINGLE[0]} of {paper.ROBOT_SINGLE[1]} single-object grasps "
+        f"({100 * paper.ROBOT_SINGLE[0] / paper.ROBOT_SINGLE[1]:.1f}%) and {paper.ROBOT_CLUTTER[0]} objects "
+        f"cleared in {paper.ROBOT_CLUTTER[1]} attempts ({100 * paper.ROBOT_CLUTTER[0] / paper.ROBOT_CLUTTER[1]:.1f}%) "
+        "on a UR5. Not testable here: there is no robot. The simulated protocols "
+        "(`graspjax simulate-protocol`, docs/simulation.md) stand in; they are not in the "
+        "canonical queue yet, so this book has no simulated row.", "")
+
+
+ABLATIONS = (  # (entry, axis, the paper's setting or the default, what it varies)
+  ("ablation_loss_small", "loss", "l2", "the AVH loss"),
+  ("ablation_views_angles_small", "V", "60", "views (V) x angles (A)"),
+  ("ablation_friction_small", "friction", "0.4", "the label friction threshold"),
+  ("ablation_visibility_small", "visibility", "on", "the label visibility filter"),
+  ("ablation_encoder_small", "encoder", "tiny", "the encoder"),
+  ("ablation_fas_small", "fas_grid", "paper", "the FAS search grid"),
+  ("occlusion_small", "fas", "paper grid, no occlusion (default)", "occlusion-aware FAS"),
+  ("batch_small", "batch", "8", "the global batch (equal training images)"),
+)
+
+
+def section_beyond(b: Book) -> None:
+  b.add("## Beyond the paper", "",
+        "Each study varies one setting; its rows are the mean AP over the test splits, and "
+        "the difference to the reference row is paired over images (and seeds where both "
+        "rows have the same ones).", "")
+  for name, axis, reference, what in ABLATIONS:
+    b.add(f"### {what}", "")
+    e = b.entry(name)
+    if e is None:
+      continue
+    b.source(e)
+    groups = _row_groups(e, axis)
+    ref = [k for k in groups if dict(k).get(axis) == reference]
+    rows = []
+    for key, recs in groups.items():
+      c = cell(recs)
+      d = None if not ref or key == ref[0] else difference(recs, groups[ref[0]])
+      if d is not None:
+        b.differences += 1
+      rows.append([", ".join(f"{k}={v}" for k, v in key), "-" if c is None else c.text(),
+                   "reference" if ref and key == ref[0] else ("-" if d is None else d.text())])
+    b.table(["row", "mean AP", f"difference to {axis}={reference}"], rows)
+
+
+def _row_groups(e: Entry, axis: str) -> dict[tuple, list[dict]]:
+  """The entry's mean records grouped by their labels other than the seed."""
+  groups: dict[tuple, list[dict]] = {}
+  for r in e.records:
+    if r["split"] != "mean":
+      continue
+    key = tuple((k, str(v)) for k, v in r.items()
+                if k not in R.METRICS and k not in ("trial", "split", "seed") and not k.startswith("_"))
+    groups.setdefault(key, []).append(r)
+  for recs in groups.values():
+    recs.sort(key=lambda r: str(r.get("seed", "")))
+  return groups
+
+
+PERFORMANCE = (  # (file, what, [(label, dotted key)])
+  ("pipeline_cpu.json", "input pipeline, images/s per core at the paper's sizes",
+   [("PNG path", "png_img_s_per_core"), ("frame store", "store_img_s_per_core"),
+    ("store / PNG", "store_over_png")]),
+  ("fas_compare_cpu.json", "FAS at 640x360, ms per image (200 candidates)",
+   [("graspjax jit", "sizes.640x360.ms_per_image.A_graspjax_jit"),
+    ("numpy, same algorithm", "sizes.640x360.ms_per_image.B_numpy_same_algorithm"),
+    ("released search, paper grid", "sizes.640x360.ms_per_image.D_released_paper_grid_10x5")]),
+  ("labels_jit_vs_numpy_cpu.json", "AVH rasteriser, ms per GraspNet-scale frame",
+   [("jit", "jit_ms_per_frame"), ("numpy twin", "numpy_twin_ms_per_frame"),
+    ("ratio", "ratio_numpy_over_jit")]),
+  ("evaluate_whole_scenes_cpu_rerun.json", "AP evaluation of two whole scenes, seconds",
+   [("graspnetAPI (2 processes)", "official.wall_s_all_scenes"),
+    ("graspjax (one process)", "ours_in_one_process.process_wall_s")]),
+  ("evaluator_agreement_cpu.json", "our evaluator against graspnetAPI",
+   [("images", "images"), ("identical", "identical")]),
+)
+
+
+def section_performance(b: Book, bench_dir: Path = BENCHMARKS) -> None:
+  b.add("## Performance", "",
+        "From the benchmark scripts' JSON (experiments/benchmarks/results/; each file names "
+        "its command and machine). CPU figures of a 2-core machine; no GPU figure yet.", "")
+  rows = []
+  for fname, what, keys in PERFORMANCE:
+    path = bench_dir / fname
+    if not path.is_file():
+      rows.append([what, "pending", fname])
+      continue
+    data = json.loads(path.read_text())
+    values = ", ".join(f"{label} {_dig(data, key)}" for label, key in keys)
+    rows.append([what, values, fname])
+  b.table(["what", "measured", "file"], rows)
+
+
+def _dig(data: dict, dotted: str) -> str:
+  node = data
+  for part in dotted.split("."):
+    if not isinstance(node, dict) or part not in node:
+      return "?"
+    node = node[part]
+  return f"{node:,.1f}" if isinstance(node, float) else f"{node:,}" if isinstance(node, int) else str(node)
+
+
+def section_method(b: Book) -> None:
+  b.add("## How the numbers were made", "",
+        "- The benchmark: `graspjax make-dataset --preset small` (docs/benchmark.md): 16 "
+        "train and 4 validation scenes of the seen objects, 4 test scenes per split, both "
+        "simulated cameras. Test images: 16 frames of each test scene, spread over its 256 "
+        "camera poses.",
+        "- The studies score the validation scenes beside the test scenes, so that a setting "
+        "can be chosen on them; the defaults in force were set before the validation split "
+        "existed, on test-scene results (the hand-kept results of commit da63c78, "
+        "`git show da63c78:experiments/RESULTS.md`).",
+        "- Seeds 0-2 for every trained row unless a table says otherwise.",
+        "- Intervals: 95% percentile bootstrap over test scenes and frames within them "
+        f"({R.BOOTSTRAP_SAMPLES} resamples); a difference resamples the same images for both "
+        "rows and, when both hold the same seeds, the seeds too.",
+        f"- Multiplicity: this book reports {b.verdicts} verdicts and {b.differences} "
+        "difference intervals, each at 95%; about one in twenty of intervals that hold no "
+        "effect would still exclude zero by chance.", "")
+
+
+def render(entries: dict[str, Entry] | None = None, bench_dir: Path = BENCHMARKS) -> str:
+  """The book's Markdown."""
+  b = Book(load_entries() if entries is None else entries)
+  section_header(b)
+  section_table_i(b)
+  section_cross(b)
+  section_noise(b)
+  section_robot(b)
+  section_beyond(b)
+  section_performance(b, bench_dir)
+  section_method(b)
+  return "\n".join(b.lines).rstrip() + "\n"
+
+
+def write(path: Path = BOOK) -> bool:
+  """Rewrite the book; True when it changed."""
+  text = render()
+  old = path.read_text() if path.is_file() else None
+  if text != old:
+    atomic_write_bytes(path, text.encode())
+  return text != old

@@ -1,5 +1,0 @@
-#!/usr/bin/env bash
-# Rewrites each session-10 workdir's results.md/csv over all its finished trials (no stage
-# reruns; a sweep call's results.md covers only that call's --only trials). Env as session 9's.
-exec bash "$(dirname "$0")/../session9/collect.sh" loss occlusion switches visibility friction \
-  nd_realsense nd_realsense_released nd_realsense_w010
