@@ -163,6 +163,19 @@ def test_eval_iterator_shards_per_process_and_pads(mini_dataset):
     P.make_eval_iterator(dataclasses.replace(cfg, batch_size=5), "train", LABELS, mesh=None, process_count=2)
 
 
+def test_processes_build_their_rows_of_the_one_process_batches(mini_dataset):
+  """Two processes' train batches, stacked in process order, are the one-process batches:
+  the same frames, the same augmentation draws, across the epoch boundary."""
+  cfg = config_for(mini_dataset)
+  one = take(P.make_train_iterator(cfg, LABELS, mesh=None), 3)
+  parts = [take(P.make_train_iterator(cfg, LABELS, mesh=None, process_index=pi, process_count=2), 3)
+           for pi in range(2)]
+  for whole, first, second in zip(one, *parts):
+    assert first["rgb"].shape[0] == second["rgb"].shape[0] == whole["rgb"].shape[0] // 2
+    for key in ("scene", "frame", "rgb", "K", "depth"):
+      np.testing.assert_array_equal(np.concatenate([first[key], second[key]]), whole[key], err_msg=key)
+
+
 def test_batches_are_placed_on_the_mesh(mini_dataset):
   mesh = P.make_mesh()
   assert mesh.devices.size == 8

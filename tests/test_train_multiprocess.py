@@ -6,6 +6,7 @@ The other trainers (soft-FAS, point-cloud, GG-CNN, Chu) train in two processes w
 shared workdir the same way (``slow``).
 """
 
+import dataclasses
 import json
 import os
 import signal
@@ -133,15 +134,29 @@ def test_sigkill_and_resume_matches_uninterrupted(reference, tmp_path):
   assert steps == ([2, 4, 4, 6, 8] if saved == [3] else [2, 4, 2, 4, 6, 8]), steps
 
 
+def kind_config(kind, data, devices):
+  """The tiny 3-step config of ``kind`` with Adam's eps at 1e-2. A gradient that is zero but
+  for float rounding (the bias of a layer that a BatchNorm follows: about 1e-5 here) is
+  otherwise normalised by Adam into a step of up to the full learning rate whose sign the
+  rounding picks, and the rounding of a sum over 4 devices differs between one process and
+  two. The real gradients (1e-3 and more) still move the parameters by a tenth of the
+  learning rate or more per step, far beyond the tolerance."""
+  import test_training_loop as T
+
+  config = T.make_config(kind, data, devices=devices, steps=3)
+  return dataclasses.replace(config, optim=dataclasses.replace(config.optim, eps=1e-2))
+
+
 TRAINER = textwrap.dedent("""
   import sys
   import jax
   port, pid, kind, workdir, dataset, tables = sys.argv[1:]
   jax.distributed.initialize(f"127.0.0.1:{port}", 2, int(pid))
   import test_training_loop as T
+  from test_train_multiprocess import kind_config
   from graspjax import registry
   data = None if kind not in T.DATA_KINDS else (dataset, tables)
-  registry.train(T.make_config(kind, data, devices=-1, steps=3), workdir)
+  registry.train(kind_config(kind, data, devices=-1), workdir)
 """)
 
 
@@ -149,15 +164,15 @@ TRAINER = textwrap.dedent("""
 @pytest.mark.parametrize("kind", ["softfas", "pointnet", "ggcnn", "chu"])
 def test_two_processes_train_every_kind_like_one(kind, tmp_path, request):
   """Two processes with 2 devices each and one shared workdir train each of the other
-  trainers (graspjax.training.loop) as one process on 4 devices does; every run file is
-  written once."""
+  trainers (graspjax.training.loop) as one process on 4 devices does (each process builds
+  its rows of the same global batches); every run file is written once."""
   import test_training_loop as T
 
   from graspjax import registry
 
   data = (request.getfixturevalue("tiny_dataset"), request.getfixturevalue("planar_tables")) \
       if kind in T.DATA_KINDS else None
-  one = registry.train(T.make_config(kind, data, devices=4, steps=3), tmp_path / "one")
+  one = registry.train(kind_config(kind, data, devices=4), tmp_path / "one")
   workdir = tmp_path / "two"
   port = _free_port()
   env = _env(2)
@@ -170,8 +185,15 @@ def test_two_processes_train_every_kind_like_one(kind, tmp_path, request):
   for p, out in zip(procs, outs):
     assert p.returncode == 0, out[-3000:]
   restored = T.restore_params(kind, workdir)
-  _assert_same(restored, jax.device_get({"params": one["state"].params, "batch_stats": one["state"].batch_stats}))
+  # Chu et al.'s head sums over many anchors: after 3 steps its parameters differ by up to
+  # 6e-5 (6% of its learning rate) between one process and two, from the rounding of the
+  # reductions alone (the first losses agree to 1e-7); other batches would differ by 1e-2
+  atol = 1e-4 if kind == "chu" else 5e-5
+  _assert_same(restored, jax.device_get({"params": one["state"].params, "batch_stats": one["state"].batch_stats}),
+               atol=atol)
   env_lines = [json.loads(x) for x in (workdir / "environment.jsonl").read_text().splitlines()]
   assert len(env_lines) == 1 and env_lines[0]["mesh"]["processes"] == 2 and env_lines[0]["mesh"]["devices"] == 4
-  steps = [json.loads(x)["step"] for x in (workdir / "metrics.jsonl").read_text().splitlines()]
-  assert steps == [1, 2, 3]  # process 0 only
+  records = [json.loads(x) for x in (workdir / "metrics.jsonl").read_text().splitlines()]
+  assert [r["step"] for r in records] == [1, 2, 3]  # process 0 only
+  first = json.loads((tmp_path / "one" / "metrics.jsonl").read_text().splitlines()[0])
+  np.testing.assert_allclose(records[0]["loss"], first["loss"], rtol=1e-5)  # the same batch

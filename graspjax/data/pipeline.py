@@ -6,8 +6,7 @@ Stages (``grain.MapDataset``):
    camera and split (``len`` = scenes x frames), of the dataset on disk or, when
    ``PipelineConfig.store`` names one, of a frame store (:mod:`graspjax.data.store`:
    frames decoded once; a store of other settings is refused, :func:`check_store`);
-2. per-process sharding (``ds[process_index::process_count]``), then for training a
-   seeded shuffle (re-shuffled every epoch) and infinite repeat;
+2. for training a seeded shuffle (re-shuffled every epoch) and infinite repeat;
 3. :class:`LoadFrame`, a ``grain.RandomMapTransform``: decodes RGB + depth (or reads them
    from the store, the same arrays), picks a random
    crop (``PipelineConfig.frame``: of the frame's own aspect ratio by default, so that at
@@ -21,7 +20,9 @@ Stages (``grain.MapDataset``):
    With ``augment='device'`` the crop box and jitter factors are drawn the same way, K
    and the depth follow the crop on the host, and the pixels are left to the train step
    (:func:`graspjax.data.augment.apply`);
-4. batching (``drop_remainder``), ``mp_prefetch`` worker processes (default: one per
+4. :class:`ProcessRows`: with several JAX processes, each loads only its rows of every
+   global batch of that one stream (so the batches do not depend on the process count);
+   batching (``drop_remainder``), ``mp_prefetch`` worker processes (default: one per
    core of the host, :func:`resolve_num_workers`);
 5. :class:`DeviceIterator` puts every batch on the mesh with
    ``jax.make_array_from_process_local_data`` and a ``NamedSharding`` over ``'data'``.
@@ -172,6 +173,38 @@ class FrameRecords:
 
   def __repr__(self):
     return f"FrameRecords({len(self)} frames)"
+
+
+class ProcessRows(grain.MapDataset):
+  """One process's rows of every global batch of ``parent``: local record ``i`` is global
+  record ``(i // local) * local * count + index * local + i % local``, so that process
+  ``index`` of ``count`` builds rows ``index * local .. (index + 1) * local - 1`` of each
+  global batch of ``local * count`` (what ``jax.make_array_from_process_local_data``
+  expects). The global stream, its shuffle and every record's augmentation draw are then
+  those of one process: the same config trains the same model on any number of hosts.
+  """
+
+  def __init__(self, parent: grain.MapDataset, index: int, count: int, local: int):
+    super().__init__(parent)
+    self._index, self._count, self._local = int(index), int(count), int(local)
+
+  def __len__(self) -> int:
+    return len(self._parent) // self._count
+
+  def _global(self, i: int) -> int:
+    b, j = divmod(int(i), self._local)
+    return (b * self._count + self._index) * self._local + j
+
+  def __getitem__(self, index):
+    if isinstance(index, slice):
+      return self.slice(index)
+    return self._parent[self._global(index)]
+
+  def _getitems(self, indices):
+    return self._parent._getitems([self._global(i) for i in indices])  # noqa: SLF001
+
+  def __str__(self) -> str:
+    return f"ProcessRows(process {self._index} of {self._count}, {self._local} rows per batch)"
 
 
 def crop_box(rng: np.random.Generator | None, src_wh, out_wh, scale) -> tuple[int, int, int, int]:
@@ -567,14 +600,17 @@ def _build(config: PipelineConfig, label_config: LabelConfig, split: str, train:
     valid = [True] * len(pairs) + [False] * (total - len(pairs))
     pairs = pairs + [pairs[-1]] * (total - len(pairs))
   ds = grain.MapDataset.source(FrameRecords(pairs, valid))
-  ds = ds[pi::pc]
   if train:
     ds = ds.shuffle(seed=config.seed).repeat(None)
   slots = {int(s): i for i, s in enumerate(sorted(scenes))}
+  # the records and their draws are those of the global stream; each process then loads
+  # only its rows of every global batch
   ds = ds.random_map(LoadFrame(config, label_config, max_grasps, train, store_slots=slots,
                                max_orientations=max_orientations,
                                frame_store=config.store if store_settings else None),
                      seed=config.seed)
+  if pc > 1:
+    ds = ProcessRows(ds, pi, pc, local_batch)
   it = ds.to_iter_dataset(grain.ReadOptions(num_threads=config.read_threads, prefetch_buffer_size=2 * local_batch))
   it = it.batch(local_batch, drop_remainder=True)
   num_workers = resolve_num_workers(config)
