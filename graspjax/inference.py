@@ -8,13 +8,20 @@
 * :func:`predict_frame`: grasps ``(N, 17)`` of one checked frame;
 * :func:`read_frame`: one checked full-resolution frame of a dataset;
 * :func:`dump`: every selected frame of a dataset -> ``OUT/scene_XXXX/<camera>/NNNN.npy``
-  (resumable; frames are read ahead in a thread while the detector runs; ``N`` frames go
-  through one jitted call, the AVN and the detector fused for ``avn``: :func:`avn_detect`).
+  (resumable; frames are read ahead by a pool of reader threads while the detector runs;
+  ``N`` frames go through one jitted call, the AVN and the detector fused for ``avn``
+  (:func:`avn_detect`), split over the host's local devices (:func:`dump_mesh`); the files
+  are written by a few threads off the detector's path; ``engine`` spreads the scenes over
+  processes).
 
 Candidate sources: ``avn`` (the Angle-View Net's AVH), ``gt`` (the ground-truth AVH
 rasterised from the per-scene grasp tables; only labelled pairs become candidates, see
-:data:`GT_MIN_SCORE`) and ``random`` (random orientations at random valid cells), each
-searched by the same FAS (:mod:`graspjax.search.detector`).
+:data:`GT_MIN_SCORE`), ``random`` (random orientations at random valid cells) and
+``pointnet_fas`` (the AVH of the trained point-cloud comparator's grasps,
+:mod:`graspjax.pointnet.hybrid`), each searched by the same FAS
+(:mod:`graspjax.search.detector`). ``frame.workspace`` restricts the cells candidates may take
+(:mod:`graspjax.search.workspace`: every cell, the ground-truth segmentation's, or those above
+the table plane fitted to the frame's depth).
 
 How a frame reaches the network and FAS (:class:`FrameConfig`, ``--set frame.KEY=VALUE``):
 the network sees the whole frame resized to its input size (aspect not kept, as the paper
@@ -29,21 +36,25 @@ frame of the original image either way.
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import contextlib
 import dataclasses
+import functools
 import json
+import os
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import PartitionSpec
 from tqdm import tqdm
 
 from graspjax import config as config_lib
+from graspjax import engines, outputs
 from graspjax import grasps as grasps_lib
-from graspjax import outputs
 from graspjax import registry as models
 from graspjax.avn import labels as labels_lib
 from graspjax.avn import losses
@@ -54,15 +65,19 @@ from graspjax.data import tables as tables_lib
 from graspjax.data.frames import InputError
 from graspjax.data.graspnet import DatasetError, GraspNetDataset
 from graspjax.io import atomic_open, folder_lock
+from graspjax.pointnet import hybrid
 from graspjax.search import detector, fas
+from graspjax.search import workspace as workspace_lib
+from graspjax.training import mesh as mesh_lib
 
 GT_MIN_SCORE = 0.05
 """Default ``min_score`` of the gt source: ground-truth AVHs are 0 at unlabelled classes
 (binary labels are 1, friction-valued labels >= 0.1), so only labelled pairs become
 candidates (override with ``--set min_score=...``)."""
 
-DETECTOR_SOURCES = ("avn", "gt", "random")
-"""Sources whose candidates go through the AVH -> FAS -> NMS detector."""
+DETECTOR_SOURCES = ("avn", "gt", "random", "pointnet_fas")
+"""Sources whose candidates go through the AVH -> FAS -> NMS detector (``pointnet_fas``: the
+AVH of Fang et al.'s predicted grasps, :mod:`graspjax.pointnet.hybrid`)."""
 
 
 def sources() -> tuple[str, ...]:
@@ -90,10 +105,17 @@ class FrameConfig:
     fas_window: ``focal`` (default): ``fas.window`` and ``fas.max_points`` are sizes at
       :data:`graspjax.search.fas.REFERENCE_FOCAL` and grow with the searched image's focal length
       (:func:`graspjax.search.fas.scale_to_focal`); ``fixed``: used as given.
-    gt_workspace_mask: USES GROUND TRUTH (off by default): candidates only at AVH cells
-      where the frame's ground-truth segmentation (``label/NNNN.png``) shows an object, as
-      the authors' released code restricts candidates to the workspace. Dataset dumps only
-      (``predict`` has no segmentation); tables of such runs must say "GT workspace".
+    workspace: where candidates may go (the authors' released code restricts them to the
+      workspace; :mod:`graspjax.search.workspace`): ``all`` (default: every cell), ``gt``
+      (USES GROUND TRUTH: cells where the frame's segmentation, ``label/NNNN.png``, shows an
+      object; dataset dumps only, and tables of such runs must say "GT workspace") or
+      ``plane`` (cells with a valid depth point more than ``workspace_margin`` above the
+      table plane fitted to the frame's depth; no ground truth).
+    gt_workspace_mask: the older spelling of ``workspace=gt``: True sets ``workspace`` to
+      ``gt`` and is folded into it (the field then reads False), so either spelling gives
+      the same config and record.
+    workspace_margin: metres above the fitted table plane a point must be to make its cell
+      a candidate cell (``workspace=plane``).
   """
 
   mode: str = "resize"
@@ -101,6 +123,8 @@ class FrameConfig:
   fas_stride: int = 1
   fas_window: str = "focal"
   gt_workspace_mask: bool = False
+  workspace: str = "all"
+  workspace_margin: float = 0.01
 
   def __post_init__(self):
     for name, allowed in (("mode", frames_lib.FRAME_MODES), ("fas_input", ("frame", "network")),
@@ -109,6 +133,18 @@ class FrameConfig:
         raise config_lib.ConfigError(f"frame.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
     if self.fas_stride < 1:
       raise config_lib.ConfigError(f"frame.fas_stride: expected an integer >= 1, got {self.fas_stride}")
+    if self.workspace not in workspace_lib.WORKSPACES:
+      raise config_lib.ConfigError(f"frame.workspace: expected one of {workspace_lib.WORKSPACES}, "
+                                   f"got {self.workspace!r}")
+    if self.gt_workspace_mask:  # the older spelling of workspace=gt
+      if self.workspace not in ("all", "gt"):
+        raise config_lib.ConfigError(f"frame.gt_workspace_mask=true asks for workspace=gt, but "
+                                     f"frame.workspace is {self.workspace!r}; set one of them")
+      object.__setattr__(self, "workspace", "gt")
+      object.__setattr__(self, "gt_workspace_mask", False)
+    if not self.workspace_margin >= 0:
+      raise config_lib.ConfigError(f"frame.workspace_margin: expected metres >= 0, got "
+                                   f"{self.workspace_margin}")
 
 
 LEGACY_FRAME = FrameConfig(mode="crop", fas_input="network", fas_window="fixed")
@@ -122,16 +158,18 @@ class DumpConfig:
   """What a dump depends on (besides the dataset, the model and the grasp tables).
 
   Attributes:
-    source: ``avn`` | ``gt`` | ``random`` (the detector's candidates), or a comparator of
-      :data:`graspjax.registry.PREDICTORS` (``pointnet``, ``ggcnn``, ``chu``).
+    source: ``avn`` | ``gt`` | ``random`` | ``pointnet_fas`` (the detector's candidates), or
+      a comparator of :data:`graspjax.registry.PREDICTORS` (``pointnet``, ``ggcnn``, ``chu``).
     camera: ``kinect`` | ``realsense``.
     seed: seed of random candidates and tie breaks (per frame: folded with scene, frame).
     frames: only this many frames per scene, ``0, S, ..., (frames - 1) * S`` for
       ``frame_stride`` S (0 = every frame).
     frame_stride: spacing S of the ``frames`` subset.
     image_wh: network input (W, H); for ``avn`` the model's.
-    batch_size: frames per jitted call (gt / random results do not depend on it; avn
-      results only through float rounding of the batched network, see :func:`avn_detect`).
+    batch_size: frames per jitted call, split over the local devices (rounded up to a
+      multiple of the devices used, :func:`dump_mesh`; gt / random results do not depend on
+      it; avn results only through float rounding of the batched network, see
+      :func:`avn_detect`).
     detector: decoding, FAS and NMS settings.
     labels: the ground-truth AVH's settings (``gt`` only).
     frame: how frames reach the network and FAS (:class:`FrameConfig`).
@@ -176,10 +214,11 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
   """The :class:`DumpConfig` of a dump.
 
   Args:
-    source: ``avn`` | ``gt`` | ``random``.
+    source: ``avn`` | ``gt`` | ``random`` | ``pointnet_fas``, or a comparator.
     model_config: the trained AVN's :class:`graspjax.avn.trainer.TrainConfig` (``avn``: its
-      image size, V and A are the dump's); None for gt / random.
-    image_wh: network size of gt / random candidates (ignored with ``model_config``).
+      image size, V and A are the dump's); None for gt / random / pointnet_fas.
+    image_wh: network size of gt / random / pointnet_fas candidates (ignored with
+      ``model_config``).
     overrides: ``KEY=VALUE`` of :class:`graspjax.search.detector.DetectorConfig` fields;
       ``labels.KEY=VALUE`` of the ground-truth AVH's :class:`graspjax.avn.labels.LabelConfig`
       (``gt`` only); ``frame.KEY=VALUE`` of :class:`FrameConfig` (for ``avn``,
@@ -255,31 +294,40 @@ def predict_frame(rgb, depth, K, config: DumpConfig, model=None, checkpoint=None
   Args:
     rgb: uint8 ``(H, W, 3)``; depth: float32 ``(H, W)`` metres, 0 = invalid; K ``(3, 3)``
       (see :func:`graspjax.data.frames.check_frame`).
-    config: ``source`` avn (needs ``model``), random, or a comparator (needs ``checkpoint``).
-    model: :class:`graspjax.avn.trainer.InferenceModel` for ``avn``.
+    config: ``source`` avn (needs ``model``), random, pointnet_fas or a comparator (need
+      ``checkpoint``); ``frame.workspace`` ``all`` or ``plane`` (``gt`` needs a dataset).
+    model: :class:`graspjax.avn.trainer.InferenceModel` for ``avn``; for ``pointnet_fas``
+      optionally the point-cloud network's loaded predictor
+      (:func:`graspjax.pointnet.hybrid.load_predictor`) instead of ``checkpoint``.
   """
   if config.source not in DETECTOR_SOURCES:
     predict = models.predictor(config.source, checkpoint, config.predictor_set)
     return np.asarray(predict(rgb, depth, np.asarray(K, np.float64)), np.float32).reshape(-1, 17)
 
-  if config.frame.gt_workspace_mask:
-    raise InputError("frame.gt_workspace_mask: a single frame has no ground-truth segmentation; "
-                     "it applies to dataset dumps only")
-  image_wh = tuple(model.config.data.image_wh) if model is not None else config.image_wh
+  own_size = model is not None and config.source != "pointnet_fas"  # an AVN gives its input size
+  image_wh = tuple(model.config.data.image_wh) if own_size else config.image_wh
   rgb_n, depth_n, K_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)
   depth_s, K_s = search_view(config, depth, K, depth_n, K_n, image_wh)
   det = search_config(config, K_s, depth_s.shape)
   key = jax.random.key(config.seed)
+  cells = workspace_lib.candidate_cells(config.frame.workspace, image_wh, config.frame.mode,
+                                        (image_wh[1] // 4, image_wh[0] // 4), depth, K,
+                                        margin=config.frame.workspace_margin)
+  cells = None if cells is None else jnp.asarray(cells)[None]
   if config.source == "avn" and hasattr(model, "variables"):
     keys = jax.random.split(key, 1)  # what detect() does with one key for a batch of 1
     g = avn_detect(model, jnp.asarray(rgb_n)[None], jnp.asarray(depth_n)[None], jnp.asarray(K_n)[None],
-                   jnp.asarray(depth_s)[None], jnp.asarray(K_s)[None], keys, det)
+                   jnp.asarray(depth_s)[None], jnp.asarray(K_s)[None], keys, det, cells)
     return detector.to_arrays(g)[0]
-  if config.source == "random" or model is None:
+  if config.source == "pointnet_fas":  # Fang et al.'s grasps -> AVH (graspjax.pointnet.hybrid)
+    predict = model if model is not None else hybrid.load_predictor(checkpoint)
+    avh = hybrid.frame_avh(predict, rgb, depth, K, K_n, depth_n.shape, config)
+  elif config.source == "random" or model is None:
     avh = random_avh(dataclasses.replace(config, image_wh=tuple(image_wh)))
   else:
     avh = model.predict_avh(rgb_n, depth_n, K_n)
-  g = detector.detect(jnp.asarray(depth_s)[None], jnp.asarray(K_s)[None], avh[None], det, key)
+  g = detector.detect(jnp.asarray(depth_s)[None], jnp.asarray(K_s)[None], avh[None], det, key,
+                      cells)
   return detector.to_arrays(g)[0]
 
 
@@ -330,6 +378,63 @@ def avn_detect(model, rgb_n, depth_n, K_n, depth_s, K_s, keys, det: detector.Det
     _AVN_DETECT = jax.jit(_avn_detect_impl, static_argnames=("model_config", "loss_config", "det"))
   return _AVN_DETECT(model.variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, cells,
                      model_config=model.config.model, loss_config=model.config.loss, det=det)
+
+
+def _detect_impl(depth_s, K_s, avh, keys, cells, det):
+  return detector.detect(depth_s, K_s, avh, det, keys, cells)
+
+
+# ----------------------------------------------------------------------------- devices
+
+
+def dump_mesh(batch_size: int, devices: int = 0):
+  """``(mesh, per-call batch)`` of a detector dump.
+
+  The ('data',) mesh (:func:`graspjax.training.mesh.make_mesh`) over the first ``n`` local
+  devices: ``devices``, or for 0 every local device but at most ``batch_size`` (a call
+  never holds fewer frames than devices); the per-call batch is ``batch_size`` rounded up
+  to a multiple of ``n``. One device: ``(None, batch_size)``, the unsharded single-device
+  call. Raises :class:`graspjax.config.ConfigError` naming ``devices`` when there are not
+  that many (or the dump runs in a multi-process JAX job, whose devices are not all local).
+  """
+  local = len(jax.local_devices())
+  if devices < 0 or devices > local:
+    raise config_lib.ConfigError(f"devices: expected 0 (every local device) to {local}, "
+                                 f"got {devices}")
+  n = devices or min(local, batch_size)
+  if n == 1:
+    return None, batch_size
+  if jax.process_count() > 1:
+    raise config_lib.ConfigError(f"devices: a dump shards frames over this process's devices; "
+                                 f"this JAX job has {jax.process_count()} processes (spread scenes "
+                                 f"with --engine instead)")
+  return mesh_lib.make_mesh((n,)), -(-batch_size // n) * n
+
+
+@functools.cache
+def _per_device(impl: Callable, mesh, replicated: int, static: tuple) -> Callable:
+  """``impl(*args, **dict(static))`` jitted over ``mesh``: each device runs it on its rows of
+  the batch (``shard_map``), the first ``replicated`` arguments copied on every device and
+  the others split along their leading axis."""
+  local = functools.partial(impl, **dict(static))
+
+  def run(*args):
+    specs = tuple(PartitionSpec() if i < replicated else PartitionSpec("data")
+                  for i in range(len(args)))
+    return jax.shard_map(local, mesh=mesh, in_specs=specs, out_specs=PartitionSpec("data"),
+                         check_vma=False)(*args)
+
+  return jax.jit(run)
+
+
+def _on_mesh(mesh, impl: Callable, replicated: int, args: Sequence, **static):
+  """``impl`` of one batch over ``mesh`` (:func:`_per_device`): the batch arguments put on
+  the devices split along their leading axis, the replicated ones copied (a no-op for
+  arrays already there)."""
+  shardings = [mesh_lib.replicated(mesh) if i < replicated else mesh_lib.batch_sharding(mesh)
+               for i in range(len(args))]
+  args = [a if a is None else jax.device_put(a, sh) for a, sh in zip(args, shardings)]
+  return _per_device(impl, mesh, replicated, tuple(sorted(static.items())))(*args)
 
 
 # ----------------------------------------------------------------------------- dumps
@@ -409,16 +514,9 @@ class _GroundTruth:
 def workspace_cells(label, image_wh, mode: str, grid_hw) -> np.ndarray:
   """bool ``(G_H, G_W)``: the AVH cells whose region of the frame holds at least one
   object pixel of the segmentation ``label`` (``(H, W)`` ints, 0 = background), with the
-  pixel -> cell rule of :func:`graspjax.search.fas.cell_depths`."""
-  x0, y0, cw, ch = frames_lib.network_crop(label.shape, image_wh, mode)
-  region = np.asarray(label)[y0:y0 + ch, x0:x0 + cw] > 0
-  gh, gw = grid_hw
-  rows = np.floor((np.arange(ch) + 0.5) * (gh / ch)).astype(np.int64)
-  cols = np.floor((np.arange(cw) + 0.5) * (gw / cw)).astype(np.int64)
-  out = np.zeros((gh, gw), bool)
-  yy, xx = np.nonzero(region)
-  out[rows[yy], cols[xx]] = True
-  return out
+  pixel -> cell rule of :func:`graspjax.search.fas.cell_depths`
+  (:func:`graspjax.search.workspace.segmentation_cells`)."""
+  return workspace_lib.segmentation_cells(label, image_wh, mode, grid_hw)
 
 
 def read_frame(ds, scene: int, frame: int):
@@ -427,7 +525,10 @@ def read_frame(ds, scene: int, frame: int):
   rgb = ds.rgb(scene, frame)
   depth = ds.depth(scene, frame)
   K = ds.camK(scene)
-  depth = frames_lib.check_frame(rgb, np.where(np.isfinite(depth), depth, 0), K,
+  bad = ~np.isfinite(depth)
+  if bad.any():
+    depth = np.where(bad, 0, depth)
+  depth = frames_lib.check_frame(rgb, depth, K,
                                  names=(str(ds.frame_path(scene, "rgb", frame)),
                                         str(ds.frame_path(scene, "depth", frame)),
                                         str(ds.camera_dir(scene) / "camK.npy")))
@@ -449,8 +550,9 @@ def _search_depth(ds, scene: int, frame: int, rgb, K):
 def _load_views(ds, scene: int, frame: int, config: DumpConfig):
   """Read, check and prepare one dataset frame: ``(rgb_n, depth_n, K_n, depth_s, K_s,
   cell_mask)``, the network's view, the searched one (from ``ds.search_depth`` when the
-  dataset has one, see :func:`dump`) and the ground-truth workspace cells (None unless
-  ``frame.gt_workspace_mask``)."""
+  dataset has one, see :func:`dump`) and the candidate cells of ``frame.workspace`` (None
+  for ``all``; :func:`graspjax.search.workspace.candidate_cells`, the plane fitted to the
+  searched depth)."""
   rgb, depth, K = read_frame(ds, scene, frame)
   image_wh = tuple(config.image_wh)
   rgb_n, depth_n, K_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)
@@ -459,8 +561,9 @@ def _load_views(ds, scene: int, frame: int, config: DumpConfig):
     searched = _search_depth(ds, scene, frame, rgb, K)
     searched_n = frames_lib.network_frame(rgb, searched, K, image_wh, config.frame.mode)[1]
   depth_s, K_s = search_view(config, searched, K, searched_n, K_n, image_wh)
-  cells = (workspace_cells(ds.label(scene, frame), image_wh, config.frame.mode, config.grid)
-           if config.frame.gt_workspace_mask else None)
+  cells = workspace_lib.candidate_cells(config.frame.workspace, image_wh, config.frame.mode,
+                                        config.grid, searched, K, lambda: ds.label(scene, frame),
+                                        config.frame.workspace_margin)
   return rgb_n, depth_n, K_n, depth_s, K_s, cells
 
 
@@ -515,7 +618,8 @@ def dump_todo(ds, scenes: Sequence[int], out: Path, config: DumpConfig, overwrit
 def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
          checkpoint: str | Path | None = None, model=None, tables: str | Path | None = None,
          overwrite: bool = False, progress: bool = True,
-         log: Callable[[str], None] | None = print, skip_missing: bool = False) -> dict:
+         log: Callable[[str], None] | None = print, skip_missing: bool = False,
+         readers: int = 0, devices: int = 0, engine=None) -> dict:
   """Write the official dump of every selected frame: ``OUT/scene_XXXX/<camera>/NNNN.npy``.
 
   GraspNet ``(N, 17)`` float32 files, written atomically; an image without grasps gets
@@ -528,11 +632,25 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
       view of one, below) or its root folder.
     scenes: scene ids (on disk).
     config: see :func:`resolve_dump_config`.
-    checkpoint: training workdir of the AVN (``avn``; or pass ``model``).
+    checkpoint: training workdir of the AVN (``avn``; or pass ``model``), of the
+      point-cloud network (``pointnet_fas``; or pass its predictor as ``model``) or of a
+      comparator.
     tables: grasp-table folder of the ``gt`` source (default ``DATASET/grasp_tables``).
     log: where the one-line progress notes go (None: nowhere).
     skip_missing: leave out requested frames whose RGB or depth file is missing (listed in
       ``dump_config.json``'s ``skipped`` and the log) instead of refusing them.
+    readers: threads that read and prepare frames ahead of the device, in order (0: the
+      host's cores, at most :data:`MAX_READERS`; :func:`resolve_readers`).
+    devices: local devices each batch is split over (0: all of them, at most
+      ``batch_size``; :func:`dump_mesh`); detector sources only.
+    engine: where the scenes go (:func:`graspjax.engines.make_engine`: ``local``, the
+      default, in this process; ``local:N`` N processes, ``ray[:ADDRESS]``): each scene is
+      dumped by one task into ``out``; the record is written once, here, before the first
+      task starts. Workers load the model from ``checkpoint``.
+
+  None of ``readers``, ``devices``, ``engine`` or ``batch_size`` changes the gt and random
+  sources' grasps; the AVN's only through float rounding of the batched network (see
+  :func:`avn_detect`).
 
   A dataset view (a ``GraspNetDataset`` subclass, e.g.
   :class:`graspjax.sweep.views.SearchDepthView`) may let FAS and the cell depths search
@@ -556,12 +674,15 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
     raise InputError(f"source {config.source} needs a checkpoint (--checkpoint RUN)")
   if config.source == "avn" and model is None:
     model = load_model(checkpoint)
+  elif config.source == "pointnet_fas" and model is None:  # the point-cloud network's predictor
+    model = hybrid.load_predictor(checkpoint)
   out = Path(out)
   outputs.check_output_folder(out, "--out", {"--dataset": ds.root, "--checkpoint": checkpoint,
                                              "--tables": tables, **_input_roots(ds)})
+  run = _Run(readers=readers, devices=devices, progress=progress, log=log)
   with folder_lock(out, "--out"):
-    return _dump_locked(ds, scenes, out, config, checkpoint, model, tables, overwrite, progress,
-                        log, skip_missing)
+    return _dump_locked(ds, scenes, out, config, checkpoint, model, tables, overwrite, run,
+                        skip_missing, engines.make_engine(engine))
 
 
 def _open_dataset(dataset, config: DumpConfig):
@@ -580,8 +701,9 @@ def _input_roots(ds) -> dict:
 
 
 def _dump_locked(ds, scenes, out: Path, config: DumpConfig, checkpoint, model, tables, overwrite,
-                 progress, log, skip_missing) -> dict:
+                 run: _Run, skip_missing, engine) -> dict:
   """:func:`dump` once ``out`` is locked and the model loaded."""
+  log = run.log
   tables_root, table_files = _gt_tables(ds, scenes, config, tables)
   record = dump_record(config, checkpoint, ds.root, table_files)
   for name, root in _input_roots(ds).items():
@@ -601,10 +723,13 @@ def _dump_locked(ds, scenes, out: Path, config: DumpConfig, checkpoint, model, t
         f"{' ...' if len(skipped) > 5 else ''}")
   log(f"{len(todo)} of {total} frames to dump ({total - len(todo) - len(skipped)} already written) "
       f"-> {out}")
-  if config.source in DETECTOR_SOURCES:
-    _dump_detector(ds, todo, config, model, tables_root, write_record, progress)
+  if engine.workers != 1 and len({scene for scene, _, _ in todo}) > 1:
+    write_record()  # once, before any worker writes a frame
+    _dump_spread(ds, todo, config, checkpoint, tables_root, engine, run)
+  elif config.source in DETECTOR_SOURCES:
+    _dump_detector(ds, todo, config, model, tables_root, write_record, run)
   else:
-    _dump_comparator(ds, todo, config, checkpoint, write_record, progress)
+    _dump_comparator(ds, todo, config, checkpoint, write_record, run)
   log(f"wrote {len(todo)} frames under {out}")
   return {"dump": str(out), "frames": len(todo), "total": total, "skipped": skipped}
 
@@ -647,20 +772,81 @@ def _add_record_notes(record: dict, old_record: dict, ds, out: Path, config: Dum
                                   / f"{k.partition('/')[2]}.npy").is_file()}, **skipped}
 
 
-def _read_ahead(load: Callable, items: Sequence) -> Iterator:
-  """``load(item)`` for each of ``items`` in order, the next one read in a thread while the
-  caller works on the current one (close the generator to stop early: the pending read is
-  cancelled)."""
-  with cf.ThreadPoolExecutor(max_workers=1) as reader:
-    ahead = reader.submit(load, items[0]) if items else None
+MAX_READERS = 32
+"""The most reader threads a dump starts by default (``readers=0``: the host's cores)."""
+
+WRITERS = 2
+"""Threads that write a dump's files (small ``.npy`` files: two keep up with any device)."""
+
+MAX_PENDING_WRITES = 64
+"""Dump files queued for the writers at most (beyond it the loop waits for the oldest)."""
+
+
+def host_cores() -> int:
+  """The cores this process may run on (its CPU affinity; ``os.cpu_count()`` where unknown)."""
+  try:
+    return len(os.sched_getaffinity(0))
+  except (AttributeError, OSError):
+    return os.cpu_count() or 1
+
+
+def resolve_readers(readers: int, frames: int) -> int:
+  """Reader threads of a dump of ``frames`` frames: ``readers``, or for 0 the host's cores
+  (:func:`host_cores`, at most :data:`MAX_READERS`); never more than ``frames``, at least 1.
+  PNG decoding and resizing in OpenCV release the GIL, so threads scale with the cores."""
+  if readers < 0:
+    raise config_lib.ConfigError(f"readers: expected >= 0 (0: the host's cores), got {readers}")
+  return max(1, min(readers or min(host_cores(), MAX_READERS), frames))
+
+
+def _read_ahead(load: Callable, items: Sequence, workers: int = 1, ahead: int = 2) -> Iterator:
+  """``load(item)`` for each of ``items`` in order, computed by ``workers`` threads at most
+  ``ahead`` items ahead of the one the caller takes (so memory stays bounded; the order,
+  and so every result, does not depend on ``workers``). An error of ``load`` is raised when
+  its item is taken. Close the generator to stop early: the pending loads are cancelled."""
+  ahead = max(1, ahead)
+  with cf.ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="dump-read") as pool:
+    pending: collections.deque = collections.deque()
+    submitted = 0
     try:
-      for i in range(len(items)):
-        current = ahead.result()
-        ahead = reader.submit(load, items[i + 1]) if i + 1 < len(items) else None
-        yield current
+      for _ in range(len(items)):
+        while submitted < len(items) and len(pending) < ahead:
+          pending.append(pool.submit(load, items[submitted]))
+          submitted += 1
+        yield pending.popleft().result()
     finally:
-      if ahead is not None:
-        ahead.cancel()
+      for future in pending:
+        future.cancel()
+
+
+class _Writes:
+  """The dump's file writes, done by :data:`WRITERS` threads off the detector's path.
+
+  ``writes(path, grasps)`` queues :func:`graspjax.grasps.write_dump` (atomic: temp file +
+  rename, so a file that exists is complete, what a resumed dump relies on). Leaving the
+  ``with`` block waits for every queued write and re-raises the first error (an error seen
+  earlier stops the loop at its next write); a block left by an exception still lets the
+  queued writes finish, and raises its own exception.
+  """
+
+  def __init__(self, workers: int = WRITERS):
+    self._pool = cf.ThreadPoolExecutor(max_workers=workers, thread_name_prefix="dump-write")
+    self._pending: collections.deque = collections.deque()
+
+  def __enter__(self):
+    return self
+
+  def __call__(self, path: Path, grasps) -> None:
+    while self._pending and (self._pending[0].done() or len(self._pending) >= MAX_PENDING_WRITES):
+      self._pending.popleft().result()
+    self._pending.append(self._pool.submit(grasps_lib.write_dump, path, grasps))
+
+  def __exit__(self, exc_type, exc, tb) -> bool:
+    self._pool.shutdown(wait=True)
+    if exc_type is None:
+      for future in self._pending:
+        future.result()
+    return False
 
 
 def _progress_bar(frames: int, config: DumpConfig, progress: bool):
@@ -668,36 +854,62 @@ def _progress_bar(frames: int, config: DumpConfig, progress: bool):
   return tqdm(total=frames, disable=not progress, desc=f"dump {config.source}", unit="frame")
 
 
+@dataclasses.dataclass(frozen=True)
+class _Run:
+  """How a dump's loop runs (none of it changes a result): ``readers`` threads (0: the
+  host's cores, :func:`resolve_readers`), ``devices`` (0: the local devices,
+  :func:`dump_mesh`), a progress bar or not, where notes go."""
+
+  readers: int = 0
+  devices: int = 0
+  progress: bool = True
+  log: Callable[[str], None] = print
+
+
 def _dump_detector(ds, todo, config: DumpConfig, model, tables_root: Path, write_record,
-                   progress: bool) -> None:
-  """The dump loop of the detector sources: ``batch_size`` frames per jitted call."""
+                   run: _Run) -> None:
+  """The dump loop of the detector sources: one jitted call per device batch (``batch_size``
+  frames, rounded up to a multiple of the devices: :func:`dump_mesh`), the frames read
+  ahead by ``run.readers`` threads (at most 2 x readers x batch frames ahead)."""
   gt = _GroundTruth(ds, tables_root, config) if config.source == "gt" else None
+  if config.source == "pointnet_fas":  # per-frame AVH of the point-cloud network's grasps
+    gt = hybrid.DatasetAVH(ds, model, config, read_frame)
   base_key = jax.random.key(config.seed)
   prepared: dict[tuple, detector.DetectorConfig] = {}
-  bs = config.batch_size
+  mesh, bs = dump_mesh(config.batch_size, run.devices)
+  if bs != config.batch_size:
+    run.log(f"batch_size {config.batch_size} -> {bs} frames per call: a multiple of the "
+            f"{mesh.size} devices it is split over")
+  if mesh is not None and config.source == "avn":  # the parameters copied to every device once
+    model = model._replace(variables=jax.device_put(model.variables, mesh_lib.replicated(mesh)))
   chunks = [todo[i:i + bs] for i in range(0, len(todo), bs)]
+  readers = resolve_readers(run.readers, len(todo))
 
-  def load(chunk):
-    return [_load_views(ds, scene, frame, config) for scene, frame, _ in chunk]
+  def load(item):
+    return _load_views(ds, item[0], item[1], config)
 
-  with (_progress_bar(len(todo), config, progress) as bar,
-        contextlib.closing(_read_ahead(load, chunks)) as loaded_chunks):
-    for i, (chunk, loaded) in enumerate(zip(chunks, loaded_chunks)):
-      arrays = _detect_chunk(chunk, loaded, config, model, gt, base_key, prepared)
+  with (_progress_bar(len(todo), config, run.progress) as bar,
+        contextlib.closing(_read_ahead(load, todo, readers, 2 * readers * bs)) as views,
+        _Writes() as write):
+    for i, chunk in enumerate(chunks):
+      loaded = [next(views) for _ in chunk]
+      arrays = _detect_chunk(chunk, loaded, config, model, gt, base_key, prepared, bs, mesh)
       if i == 0:
         write_record()
       for (_, _, path), arr in zip(chunk, arrays):
-        grasps_lib.write_dump(path, arr)
+        write(path, arr)
       bar.update(len(chunk))
   if not chunks:
     write_record()
 
 
-def _detect_chunk(chunk, loaded, config: DumpConfig, model, gt, base_key, prepared: dict) -> list:
+def _detect_chunk(chunk, loaded, config: DumpConfig, model, gt, base_key, prepared: dict,
+                  bs: int | None = None, mesh=None) -> list:
   """Grasp arrays of the frames of ``chunk`` (``loaded``: their :func:`_load_views`), run
-  as one call of the static batch size (the last chunk padded with its last frame);
-  ``prepared`` caches the detector settings per searched intrinsics."""
-  bs = config.batch_size
+  as one call of the static batch size ``bs`` (default ``config.batch_size``; the last
+  chunk padded with its last frame), split over ``mesh`` (None: one device); ``prepared``
+  caches the detector settings per searched intrinsics."""
+  bs = bs or config.batch_size
   n = len(chunk)
   loaded = loaded + [loaded[-1]] * (bs - n)  # pad the last call to the static batch size
   frame_ids = [(scene, frame) for scene, frame, _ in chunk]
@@ -710,31 +922,97 @@ def _detect_chunk(chunk, loaded, config: DumpConfig, model, gt, base_key, prepar
   k_key = tuple(np.round(K_s[0], 3).ravel())
   if k_key not in prepared:
     prepared[k_key] = search_config(config, K_s[0], depth_s[0].shape)
+  det = prepared[k_key]
   if config.source == "avn":  # network and detector in one jitted call
-    g = avn_detect(model, jnp.asarray(rgb_n), jnp.asarray(depth_n), jnp.asarray(K_n),
-                   jnp.asarray(depth_s), jnp.asarray(K_s), keys, prepared[k_key], cells)
-  else:
-    if config.source == "gt":
-      avhs = jnp.stack([gt(scene, frame, d, k)
-                        for (scene, frame), d, k in zip(frame_ids, depth_n, K_n)])
+    if mesh is None:
+      g = avn_detect(model, jnp.asarray(rgb_n), jnp.asarray(depth_n), jnp.asarray(K_n),
+                     jnp.asarray(depth_s), jnp.asarray(K_s), keys, det, cells)
     else:
-      avhs = jnp.stack([random_avh(config)] * bs)
-    g = detector.detect(jnp.asarray(depth_s), jnp.asarray(K_s), avhs, prepared[k_key], keys, cells)
+      g = _on_mesh(mesh, _avn_detect_impl, 1,
+                   (model.variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, cells),
+                   model_config=model.config.model, loss_config=model.config.loss, det=det)
+    return detector.to_arrays(g)[:n]
+  if gt is not None:  # a per-frame AVH: the ground truth's, or pointnet_fas's
+    avhs = jnp.stack([gt(scene, frame, d, k)
+                      for (scene, frame), d, k in zip(frame_ids, depth_n, K_n)])
+  else:
+    avhs = jnp.stack([random_avh(config)] * bs)
+  if mesh is None:
+    g = detector.detect(jnp.asarray(depth_s), jnp.asarray(K_s), avhs, det, keys, cells)
+  else:
+    g = _on_mesh(mesh, _detect_impl, 0, (depth_s, K_s, avhs, keys, cells), det=det)
   return detector.to_arrays(g)[:n]
 
 
-def _dump_comparator(ds, todo, config: DumpConfig, checkpoint, write_record,
-                     progress: bool) -> None:
-  """The dump loop of a comparator: its predictor sees each full-resolution frame."""
+def _dump_comparator(ds, todo, config: DumpConfig, checkpoint, write_record, run: _Run) -> None:
+  """The dump loop of a comparator: its predictor sees each full-resolution frame (read
+  ahead by ``run.readers`` threads)."""
   predict = models.predictor(config.source, checkpoint, config.predictor_set)
-  with (_progress_bar(len(todo), config, progress) as bar,
-        contextlib.closing(_read_ahead(lambda item: read_frame(ds, *item[:2]), todo)) as frames):
+  readers = resolve_readers(run.readers, len(todo))
+  frames = _read_ahead(lambda item: read_frame(ds, *item[:2]), todo, readers, 2 * readers)
+  with (_progress_bar(len(todo), config, run.progress) as bar, contextlib.closing(frames),
+        _Writes() as write):
     for i, ((_, _, path), (rgb, depth, K)) in enumerate(zip(todo, frames)):
       grasps = predict(rgb, depth, np.asarray(K, np.float64))
       grasps = np.asarray(grasps, np.float32).reshape(-1, 17)
       if i == 0:
         write_record()
-      grasps_lib.write_dump(path, grasps)
+      write(path, grasps)
       bar.update(1)
   if not todo:
     write_record()
+
+
+# ----------------------------------------------------------------------------- engines
+
+
+@dataclasses.dataclass(frozen=True)
+class _DumpPart:
+  """One engine task of a spread dump: the frames of one scene still to write (the record is
+  the parent's)."""
+
+  ds: Any
+  todo: tuple
+  config: DumpConfig
+  checkpoint: str | None
+  tables_root: str
+  readers: int
+  devices: int
+
+
+@functools.lru_cache(maxsize=2)
+def _worker_model(checkpoint: str):
+  """The AVN of ``checkpoint``, loaded once per worker process."""
+  return load_model(checkpoint)
+
+
+def _dump_part(part: _DumpPart) -> int:
+  """An engine task (:func:`_dump_spread`): write ``part``'s frames; returns how many."""
+  run = _Run(readers=part.readers, devices=part.devices, progress=False, log=lambda _msg: None)
+  todo = list(part.todo)
+  if part.config.source not in DETECTOR_SOURCES:
+    _dump_comparator(part.ds, todo, part.config, part.checkpoint, lambda: None, run)
+    return len(todo)
+  model = _worker_model(part.checkpoint) if part.config.source == "avn" else None
+  _dump_detector(part.ds, todo, part.config, model, Path(part.tables_root), lambda: None, run)
+  return len(todo)
+
+
+def _dump_spread(ds, todo, config: DumpConfig, checkpoint, tables_root: Path, engine,
+                 run: _Run) -> None:
+  """The frames of ``todo`` spread over ``engine``: one task per scene (each scene's frames
+  written by one process); a worker's readers default to its share of the host's cores
+  (local) or the CPUs its task asks for (Ray)."""
+  if config.source == "avn" and not checkpoint:
+    raise InputError(f"--engine {engine!r}: the workers load the AVN from its checkpoint; "
+                     f"pass checkpoint (--checkpoint RUN), not only a loaded model")
+  readers = run.readers or (max(1, host_cores() // engine.workers) if engine.workers
+                            else engine.placement.accelerated().threads)
+  scenes = sorted({scene for scene, _, _ in todo})
+  checkpoint = str(checkpoint) if checkpoint else None
+  parts = [_DumpPart(ds, tuple(t for t in todo if t[0] == scene), config, checkpoint,
+                     str(tables_root), readers, run.devices) for scene in scenes]
+  with _progress_bar(len(todo), config, run.progress) as bar:
+    for _, written in engine.map(_dump_part, parts, resources=engine.placement.accelerated(),
+                                 names=[f"dump scene_{s:04d}" for s in scenes]):
+      bar.update(written)

@@ -190,19 +190,20 @@ def test_workspace_cells_match_a_loop_over_pixels():
     assert 0 < ref.sum() < ref.size
 
 
-def test_gt_workspace_mask_keeps_grasps_on_objects_only(tiny_dataset, tmp_path):
+def test_gt_workspace_keeps_grasps_on_objects_only(tiny_dataset, tmp_path):
   from graspjax.data.graspnet import GraspNetDataset
 
   ds = GraspNetDataset(tiny_dataset, "realsense")
   base = inference.resolve_dump_config("random", "realsense", ["top_n=300"], image_wh=(64, 64),
                                        frames=1, seed=2)
-  masked = dataclasses.replace(base, frame=dataclasses.replace(base.frame, gt_workspace_mask=True))
+  masked = dataclasses.replace(base, frame=dataclasses.replace(base.frame, workspace="gt"))
   counts = {}
   for name, cfg in (("plain", base), ("masked", masked)):
     out = tmp_path / name
     inference.dump(ds, [100], out, cfg, progress=False, log=None)
     g = np.load(out / "scene_0100" / "realsense" / "0000.npy")
-    assert json.loads((out / "dump_config.json").read_text())["frame"]["gt_workspace_mask"] == (name == "masked")
+    record = json.loads((out / "dump_config.json").read_text())
+    assert record["frame"]["workspace"] == ("gt" if name == "masked" else "all")
     label = ds.label(100, 0)
     K = ds.camK(100)
     t = g[:, 13:16]
@@ -215,6 +216,6 @@ def test_gt_workspace_mask_keeps_grasps_on_objects_only(tiny_dataset, tmp_path):
   assert counts["masked"][0] > 0
   assert counts["plain"][1] > 0  # random candidates also land on the table ...
   assert counts["masked"][1] <= 0.05 * counts["masked"][0]  # ... masked ones (almost) never
-  with pytest.raises(frames.InputError, match="gt_workspace_mask"):
+  with pytest.raises(frames.InputError, match="workspace=gt"):
     inference.predict_frame(np.zeros((90, 160, 3), np.uint8), np.ones((90, 160), np.float32),
                             ds.camK(100), masked)

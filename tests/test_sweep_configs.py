@@ -36,6 +36,9 @@ def test_study_config_expands(path, scale):
     e = t.experiment
     if e.source in ("pointnet", "ggcnn", "chu"):  # a comparator trains from its own config
       assert e.train_config.endswith(f"train_{e.source}_{scale}.py")
+    elif e.source == "pointnet_fas":  # the point-cloud comparator's network, the AVN's grid
+      assert e.train_config.endswith(f"train_pointnet_{scale}.py")
+      assert e.avh_grid_config.endswith(f"train_{scale}.py")
     elif path.stem == "study_softfas":  # fine-tunes through the soft-FAS trainer
       assert e.train_config.split(":")[0].endswith(f"train_softfas_{scale}.py")
     else:
@@ -61,7 +64,13 @@ def test_main_and_noise_studies_have_the_papers_shape():
   main = S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_main.py:small"))
   combos = {(dict(t.labels)["camera"], t.experiment.source) for t in main}
   assert combos == {(c, s) for c in ("realsense", "kinect")
-                    for s in ("avn", "random", "gt", "pointnet", "ggcnn", "chu")}
+                    for s in ("avn", "random", "gt", "pointnet", "ggcnn", "chu", "pointnet_fas")}
+  methods = {dict(t.labels)["method"]: t for t in main}
+  workspaces = {m: t.experiment.dump_set for m, t in methods.items()
+                if t.experiment.source == "random"}
+  assert workspaces == {"Random+FAS": (),
+                        "Random+FAS (workspace: plane)": ("frame.workspace=plane",),
+                        "Random+FAS (workspace: GT, uses ground truth)": ("frame.workspace=gt",)}
   assert {t.experiment.seed for t in main} == {0, 1, 2}                 # every row with 3 seeds
   assert all(t.experiment.train_camera == t.experiment.test_camera for t in main)
   noise = S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_noise.py:small"))
@@ -74,6 +83,25 @@ def test_main_and_noise_studies_have_the_papers_shape():
   cross = S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_cross.py:small"))
   assert {(t.experiment.source, t.experiment.train_camera, t.experiment.test_camera) for t in cross} == {
     (s, a, b) for s in ("avn", "pointnet") for a in ("realsense", "kinect") for b in ("realsense", "kinect")}
+
+
+def test_fang_orientations_row_reuses_the_point_cloud_network_on_the_avn_grid():
+  """The main study's "Fang orientations + FAS" row adds no training (its train stage is the
+  point-cloud comparator row's) and searches the AVN rows' AVH grid."""
+  for scale in ("small", "graspnet"):
+    trials = S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_main.py:{scale}"))
+    plans = {(dict(t.labels)["method"], dict(t.labels)["camera"], t.experiment.seed):
+             S.plan_trial(t, REF) for t in trials}
+    rows = [k for k in plans if k[0] == "Fang orientations + FAS"]
+    assert len(rows) == 2 * 3
+    for _, camera, seed in rows:
+      plan = plans["Fang orientations + FAS", camera, seed]
+      assert plan.train.key == plans["Fang et al. (point cloud)", camera, seed].train.key
+      avn = plans["AVN(RGB)+FAS", camera, seed].dump.dump_config
+      hybrid = plan.dump.dump_config
+      assert hybrid.source == "pointnet_fas" and hybrid.image_wh == avn.image_wh
+      assert (hybrid.detector.num_views, hybrid.detector.num_angles) == (
+        avn.detector.num_views, avn.detector.num_angles)
 
 
 def test_label_ablations_have_three_seeds_and_share_the_default_model():

@@ -69,7 +69,10 @@ def base(scale: str) -> ExperimentConfig:
 def methods() -> tuple[AxisValue, ...]:
   """The paper's main-table rows: AVN(RGB)+FAS and Random+FAS; the planar control row (the
   same AVN restricted to the classes a rectangle grasp can be, graspnetAPI's 8.11-degree cone
-  around the camera axis: it separates "planar" from "this network"); plus two ground-truth
+  around the camera axis: it separates "planar" from "this network"); Random+FAS with its
+  candidates restricted to the workspace, as the authors' released code restricts them:
+  the cells above the table plane fitted to the frame's depth (no ground truth) and the
+  cells of the ground-truth segmentation (uses ground truth); plus two ground-truth
   orientation oracles: GT-AVH+FAS (binary AVH: every labelled (cell, class) with the same
   score, so the grasps reach the metric in random order) and GT-AVH(mu-ranked)+FAS (AVH
   graded by the best friction coefficient of each (cell, class): the ranked oracle)."""
@@ -77,6 +80,10 @@ def methods() -> tuple[AxisValue, ...]:
           AxisValue("AVN(RGB, planar views)+FAS",
                     ("source=avn", "dump.planar_cone_deg=8.11") + train_set("modality", "rgb")),
           AxisValue("Random+FAS", ("source=random",)),
+          AxisValue("Random+FAS (workspace: plane)",
+                    ("source=random", "dump.frame.workspace=plane")),
+          AxisValue("Random+FAS (workspace: GT, uses ground truth)",
+                    ("source=random", "dump.frame.workspace=gt")),
           AxisValue("GT-AVH+FAS", ("source=gt",)),
           AxisValue("GT-AVH(mu-ranked)+FAS", ("source=gt", "dump.labels.value=friction")))
 
@@ -114,6 +121,20 @@ def comparators(scale: str) -> tuple[AxisValue, ...]:
       rows.append(AxisValue(f"{label} + collision detector", comparator_overrides(source, scale)
                             + ("dump.decode.collision_detection=true",)))
   return tuple(rows)
+
+
+def fang_orientations_row(scale: str) -> AxisValue | None:
+  """Fang et al.'s orientations + FAS (dump source ``pointnet_fas``,
+  :mod:`graspjax.pointnet.hybrid`): the point-cloud comparator's grasps turned into an AVH on
+  the grid of the scale's AVN and searched by our FAS. Its network is the comparator row's
+  (the same train config, so the same train stage: no extra training); None when the scale
+  has no point-cloud config."""
+  row = comparator_row("pointnet", scale)
+  if row is None:
+    return None
+  kept = tuple(o for o in row.overrides if not o.startswith("source="))
+  return AxisValue("Fang orientations + FAS", ("source=pointnet_fas",) + kept
+                   + (f"avh_grid_config={base(scale).train_config}",))
 
 
 SEEDS = (0, 1, 2)

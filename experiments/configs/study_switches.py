@@ -12,7 +12,7 @@ from graspjax.sweep import Axis, AxisValue, StudyConfig, TableSpec
 from experiments.configs import study_common as common
 
 AVN = ("source=avn",) + common.train_set("modality", "rgb")
-GT_MASK = ("dump.frame.gt_workspace_mask=true",)
+GT_MASK = ("dump.frame.workspace=gt",)
 
 
 def switches() -> tuple[AxisValue, ...]:

@@ -18,16 +18,28 @@ def register(sub) -> None:
   p.add_argument("--camera", required=True, choices=("kinect", "realsense"))
   _common.add_scene_args(p)
   p.add_argument("--out", required=True, help="dump root")
-  p.add_argument("--source", default="avn", choices=("avn", "gt", "random", "pointnet", "ggcnn", "chu"),
-                 help="avn / gt / random candidates + FAS, or a trained comparator: pointnet "
+  p.add_argument("--source", default="avn",
+                 choices=("avn", "gt", "random", "pointnet_fas", "pointnet", "ggcnn", "chu"),
+                 help="avn / gt / random candidates + FAS, pointnet_fas (Fang et al.'s grasps as "
+                 "the AVH + FAS; --checkpoint: a pointnet run), or a trained comparator: pointnet "
                  "(Fang et al.), ggcnn (GG-CNN), chu (Chu et al.)")
-  p.add_argument("--checkpoint", default="", help="training workdir (source avn or a comparator)")
+  p.add_argument("--checkpoint", default="",
+                 help="training workdir (source avn, pointnet_fas or a comparator)")
   p.add_argument("--tables", default="", help="grasp tables folder (source gt; default DATASET/grasp_tables)")
   p.add_argument("--seed", type=int, default=0, help="seed of random candidates and tie breaks")
   _common.add_frame_args(p)
   p.add_argument("--image-wh", default="384,288",
-                 help="network input W,H (sources gt/random; avn takes the checkpoint's)")
-  p.add_argument("--batch-size", type=int, default=4, help="frames per detector call")
+                 help="network input W,H (sources gt/random/pointnet_fas; avn takes the "
+                 "checkpoint's)")
+  p.add_argument("--batch-size", type=int, default=4,
+                 help="frames per detector call, split over the local devices (rounded up to a "
+                 "multiple of them)")
+  p.add_argument("--readers", type=int, default=0,
+                 help="threads reading frames ahead of the device (default 0: the host's cores; "
+                 "results do not depend on it)")
+  p.add_argument("--engine", default="local",
+                 help="where scenes are dumped: local (this process), local:N (N processes), "
+                 "ray[:ADDRESS] (see graspjax.engines); each scene by one process into --out")
   p.add_argument("--overwrite", action="store_true", help="recompute frames that already exist")
   p.add_argument("--skip-missing", action="store_true",
                  help="dump the requested frames that can be read and list those whose RGB or "
@@ -38,7 +50,9 @@ def register(sub) -> None:
                       "with --source gt, labels.K=V sets a LabelConfig field of the ground-truth AVH, "
                       "e.g. --set labels.value=friction (candidates ranked by their best mu); "
                       "frame.K=V sets how frames reach the network and FAS (FrameConfig: frame.mode=resize|crop, "
-                      "frame.fas_input=frame|network, frame.fas_stride=N, frame.fas_window=focal|fixed); for a "
+                      "frame.fas_input=frame|network, frame.fas_stride=N, "
+                      "frame.fas_window=focal|fixed, frame.workspace=all|plane|gt: where "
+                      "candidates may go); for a "
                       "comparator, a field of its own config (its decoding)")
   p.set_defaults(func=run)
 
@@ -50,6 +64,8 @@ def run(args) -> int:
 
   _common.check_frame_args(args.frames, args.frame_stride)
   _common.check_positive(args.batch_size, "--batch-size")
+  if args.readers < 0:
+    raise ValueError(f"--readers: expected >= 0 (0: the host's cores), got {args.readers}")
   ds = GraspNetDataset(args.dataset, args.camera)
   scenes = _common.select_scenes(ds, args.split, args.scenes, args.allow_partial_split)
   model = None
@@ -63,5 +79,5 @@ def run(args) -> int:
     frame_stride=args.frame_stride, batch_size=args.batch_size)
   inference.dump(ds, scenes, args.out, config, checkpoint=args.checkpoint or None, model=model,
                  tables=args.tables or None, overwrite=args.overwrite, progress=not args.quiet,
-                 skip_missing=args.skip_missing)
+                 skip_missing=args.skip_missing, readers=args.readers, engine=args.engine)
   return 0

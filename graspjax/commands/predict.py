@@ -30,17 +30,20 @@ def register(sub) -> None:
   p.add_argument("--out", required=True, help="output .npy of grasps")
   p.add_argument("--viz", default="", help="write a PNG with the grasps drawn on the RGB image")
   p.add_argument("--glb", default="", help="write a GLB scene (point cloud + grippers)")
-  p.add_argument("--source", default="avn", choices=("avn", "random", "pointnet", "ggcnn", "chu"),
-                 help="the AVN (needs --checkpoint), random orientations, or a trained comparator")
+  p.add_argument("--source", default="avn",
+                 choices=("avn", "random", "pointnet_fas", "pointnet", "ggcnn", "chu"),
+                 help="the AVN (needs --checkpoint), random orientations, Fang et al.'s grasps as "
+                 "the AVH (pointnet_fas; --checkpoint: a pointnet run), or a trained comparator")
   p.add_argument("--image-wh", default="384,288",
-                 help="network input W,H when no checkpoint gives it (random source)")
+                 help="network input W,H when no checkpoint gives it (random, pointnet_fas)")
   p.add_argument("--seed", type=int, default=0, help="seed of random candidates / tie breaks")
   p.add_argument("--max-drawn", type=int, default=15,
                  help="best grasps (after NMS) drawn by --viz/--glb (default 15)")
   p.add_argument("--overwrite", action="store_true",
                  help="replace existing --out/--viz/--glb files (never the inputs)")
   _common.add_set_arg(p, "override a DetectorConfig field, e.g. --set top_n=500 --set fas.n_min=5; frame.K=V a "
-                      "FrameConfig field (frame.fas_stride=2: FAS on every 2nd pixel of the frame)")
+                      "FrameConfig field (frame.fas_stride=2: FAS on every 2nd pixel of the frame; "
+                      "frame.workspace=plane: candidates only above the fitted table plane)")
   p.set_defaults(func=run)
 
 

@@ -31,6 +31,9 @@ from graspjax.data.pipeline import crop_box
 PLAUSIBLE_DEPTH = (0.05, 20.0)  # metres: the median valid depth of a real scene lies here
 TABLETOP_DEPTH = (0.15, 3.0)  # metres: ... and of a tabletop grasping scene, here (else a warning)
 PLAUSIBLE_FOCAL = (0.2, 10.0)  # focal length / image width of real cameras (about 0.5-2)
+MEDIAN_SAMPLES = 20_000
+"""About how many valid depth values :func:`check_frame`'s median is taken over (see
+:func:`median_valid_depth`)."""
 
 
 class InputError(ValueError):
@@ -87,7 +90,7 @@ def read_rgb(path) -> np.ndarray:
   img = cv2.imread(str(path), cv2.IMREAD_COLOR)
   if img is None:
     raise InputError(f"--rgb {path}: not a readable image")
-  return np.ascontiguousarray(img[..., ::-1])
+  return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)  # img[..., ::-1] without numpy's slow copy
 
 
 def read_depth(path, scale: float | None) -> np.ndarray:
@@ -128,10 +131,14 @@ def check_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, names=("--rgb
   """Refuse inconsistent input; return the depth with invalid pixels as 0.
 
   Checks: RGB uint8 ``(H, W, 3)``; depth ``(H, W)`` of the same size; no NaN; some
-  valid (> 0) pixels; the median valid depth within :data:`PLAUSIBLE_DEPTH` metres
-  (else it names the likely unit mistake); K with positive focal lengths and its
+  valid (> 0) pixels; the median valid depth (:func:`median_valid_depth`, over a fixed
+  subsample of about :data:`MEDIAN_SAMPLES` valid pixels) within :data:`PLAUSIBLE_DEPTH`
+  metres (else it names the likely unit mistake); K with positive focal lengths and its
   principal point inside the image, near its centre (else the intrinsics belong to
   another resolution).
+
+  Returns ``depth`` itself when it is float32 and has no pixel to zero (none negative or
+  -0), else a float32 copy with those pixels 0.
   """
   n_rgb, n_depth, n_k = names
   if rgb.ndim != 3 or rgb.shape[2] != 3:
@@ -145,7 +152,7 @@ def check_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, names=("--rgb
   valid = depth > 0
   if not valid.any():
     raise InputError(f"{n_depth}: no valid depth (every pixel is <= 0)")
-  med = float(np.median(depth[valid]))
+  med = median_valid_depth(depth, valid)
   lo, hi = PLAUSIBLE_DEPTH
   sc = "" if scale is None else f" with --depth-scale {scale:g}"
   if med > hi:
@@ -176,7 +183,26 @@ def check_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, names=("--rgb
                      f"are probably for another resolution")
   if not np.allclose(K[2], [0, 0, 1]) or K[1, 0] != 0 or abs(K[0, 1]) > 1e-3 * fx:
     raise InputError(f"{n_k}: expected a pinhole K [[fx,0,cx],[0,fy,cy],[0,0,1]], got {K.tolist()}")
-  return np.where(valid, depth, 0).astype(np.float32)
+  if depth.dtype == np.float32 and not np.signbit(depth).any():
+    return depth  # every invalid pixel is 0 already
+  return np.where(valid, depth, 0).astype(np.float32, copy=False)
+
+
+def median_valid_depth(depth: np.ndarray, valid: np.ndarray) -> float:
+  """The median of the valid (``valid``, > 0) pixels of ``depth`` among every ``k``-th
+  pixel in row-major order: ``k`` about ``n_valid / MEDIAN_SAMPLES`` (1 for small images),
+  raised to be coprime with the width so the samples visit every column, a fixed subsample
+  of about :data:`MEDIAN_SAMPLES` values (the full-frame median costs ~30 ms of a
+  1280x720 frame; for the plausibility check this one is as good). Falls back to every
+  valid pixel when the stride misses them all."""
+  width = depth.shape[1] if depth.ndim > 1 else 1
+  k = max(1, int(np.count_nonzero(valid)) // MEDIAN_SAMPLES)
+  while k > 1 and np.gcd(k, width) > 1:
+    k += 1
+  values = depth.reshape(-1)[::k][valid.reshape(-1)[::k]]
+  if values.size == 0:
+    values = depth[valid]
+  return float(np.median(values))
 
 
 FRAME_MODES = ("resize", "crop")

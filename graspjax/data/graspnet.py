@@ -460,7 +460,7 @@ class GraspNetDataset:
     if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
       raise DatasetError(f"{path}: got {img.dtype} image of shape {img.shape}, "
                          "expected a uint8 3-channel (H, W, 3) PNG")
-    return np.ascontiguousarray(img[..., ::-1])
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)  # img[..., ::-1] without numpy's slow copy
 
   def depth_raw(self, scene: int, frame: int) -> np.ndarray:
     """Depth PNG as stored, uint16 ``(H, W)`` (millimetres in the real data)."""
@@ -480,7 +480,9 @@ class GraspNetDataset:
   def depth(self, scene: int, frame: int) -> np.ndarray:
     """Depth in metres, float32 ``(H, W)``; 0 marks invalid pixels."""
     raw = self.depth_raw(scene, frame)
-    return (raw.astype(np.float32) / np.float32(self.depth_factor(scene, frame))).astype(np.float32)
+    depth = raw.astype(np.float32)
+    depth /= np.float32(self.depth_factor(scene, frame))  # in place: the same float32 division
+    return depth
 
   def label(self, scene: int, frame: int) -> np.ndarray:
     """Segmentation, uint8 ``(H, W)``: 0 background, ``k + 1`` = model ``k``."""

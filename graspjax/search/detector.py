@@ -22,7 +22,10 @@ Candidate sources (``config.source``; the AVH is an argument either way):
   binary labels leave the grasps unranked);
 * ``'random'``: the paper's "Random" ablation: the AVH argument is ignored and replaced
   by uniform noise drawn from ``key``, i.e. random classes at random cells with valid
-  depth.
+  depth (a ``cell_mask`` restricts the cells, e.g. to the workspace:
+  :mod:`graspjax.search.workspace`);
+* ``'pointnet_fas'``: the AVH of Fang et al.'s predicted grasps (their orientations, at
+  their cells, scored by their scores; ``-inf`` elsewhere): :mod:`graspjax.pointnet.hybrid`.
 
 ``config.tie_break`` adds ``tie_break * U(0, 1)`` noise (from ``key``) to the AVH, so a
 binary ground-truth AVH does not always favour the top-left cells and lowest classes.
@@ -51,6 +54,11 @@ from graspjax.search import fas as fas_lib
 from graspjax.search import released as released_lib
 
 
+SOURCES = ("avn", "gt", "random", "pointnet_fas")
+"""Where a detector's AVH comes from (module docstring); only ``random`` changes what the
+detector does (it draws its own AVH)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class DetectorConfig:
   """Decoding and search settings.
@@ -59,7 +67,7 @@ class DetectorConfig:
     num_views, num_angles: V and A of the AVH classes (must match the AVH).
     top_k: classes kept per cell.
     top_n: candidates kept per image (= the output's padded size).
-    source: 'avn' | 'gt' | 'random' (see the module docstring).
+    source: 'avn' | 'gt' | 'random' | 'pointnet_fas' (see the module docstring).
     min_score: candidates below this confidence are dropped (``-inf``: none).
     tie_break: amplitude of uniform noise added to the AVH to break ties.
     fas: the Fast Analytic Search settings (also the decoding's ``fas.cell_depth``).
@@ -88,7 +96,7 @@ class DetectorConfig:
   num_angles: int = 6
   top_k: int = 3
   top_n: int = 1000
-  source: Literal["avn", "gt", "random"] = "avn"
+  source: Literal["avn", "gt", "random", "pointnet_fas"] = "avn"
   min_score: float = -math.inf
   tie_break: float = 1e-6
   fas: fas_lib.FASConfig = fas_lib.FASConfig()
@@ -102,8 +110,8 @@ class DetectorConfig:
   planar_cone_deg: float = 0.0
 
   def __post_init__(self):
-    if self.source not in ("avn", "gt", "random"):
-      raise ValueError(f"DetectorConfig.source: expected 'avn', 'gt' or 'random', got {self.source!r}")
+    if self.source not in SOURCES:
+      raise ValueError(f"DetectorConfig.source: expected one of {SOURCES}, got {self.source!r}")
     if self.search not in ("fas", "released"):
       raise ValueError(f"DetectorConfig.search: expected 'fas' or 'released', got {self.search!r}")
     if self.top_k < 1 or self.top_n < 1:

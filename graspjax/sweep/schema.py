@@ -74,8 +74,9 @@ class ExperimentConfig:
   checkpoint: str = ""
   """Use this trained workdir instead of running the train stage ('' = train)."""
   source: str = "avn"
-  """What dumps the grasps: the AVN's AVH, the ground-truth AVH (an orientation oracle) or
-  random orientations, each + FAS; or a comparator trained from ``train_config``
+  """What dumps the grasps: the AVN's AVH, the ground-truth AVH (an orientation oracle),
+  random orientations or the AVH of Fang et al.'s grasps (``pointnet_fas``, its network
+  trained from ``train_config``), each + FAS; or a comparator trained from ``train_config``
   (``pointnet``, ``ggcnn``, ``chu``: :data:`graspjax.registry.PREDICTORS`)."""
   test_camera: str = "realsense"
   """Camera whose test frames are dumped and evaluated."""
@@ -90,6 +91,10 @@ class ExperimentConfig:
   candidates_like_train: bool = True
   """For sources gt / random, search the AVH grid the AVN is trained on (the train
   config's image size, V and A), so every candidate source works at one resolution."""
+  avh_grid_config: str = ""
+  """For source ``pointnet_fas`` (whose train config is the point-cloud network's): an AVN
+  train config file whose image size, V and A its AVH grid takes, the grid the AVN rows of
+  the study search ('' = 384x288 with the detector's default V and A)."""
   test_depth_noise: float = 0.0
   """Std (metres) of Gaussian noise added to every valid test depth pixel (0 = none): the
   ``sigma`` of the noise model (i.i.d. by default; ``noise_set`` picks another)."""

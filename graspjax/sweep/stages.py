@@ -6,8 +6,9 @@ A trial expands into
 with noise, only when the trial's noise model changes depth: ``test_depth_noise > 0`` or a
 structured model of ``noise.*``, :mod:`.noise`) -> ``tables`` (per-scene grasp tables of
 the train camera, and of the test camera for ``source='gt'``) -> ``train``
-(``source='avn'`` or a comparator, without a given checkpoint) -> ``dump`` -> ``evaluate``
-(one dump and one evaluation for all the trial's test splits). :func:`plan_trial` plans
+(``source='avn'``, ``'pointnet_fas'`` or a comparator, without a given checkpoint) -> ``dump``
+-> ``evaluate`` (one dump and one evaluation for all the trial's test splits).
+:func:`plan_trial` plans
 them with the small planner of the trial's candidate source (:data:`SOURCE_PLANNERS`) and
 that of its test data (:func:`_plan_test_data`).
 
@@ -543,10 +544,29 @@ def _plan_random(inputs: TrialInputs) -> SourcePlan:
   exp = inputs.exp
   if not exp.candidates_like_train:
     return SourcePlan(inputs.dump_config())
-  cfg = inputs.train_config()
-  return SourcePlan(inputs.dump_config(
-    image_wh=tuple(int(x) for x in cfg.data.image_wh),
-    grid_sets=(f"num_views={cfg.model.num_views}", f"num_angles={cfg.model.num_angles}")))
+  return SourcePlan(inputs.dump_config(**_avh_grid(inputs.train_config())))
+
+
+def _avh_grid(cfg) -> dict:
+  """The ``image_wh`` and ``grid_sets`` of :meth:`TrialInputs.dump_config` for candidates on
+  the AVH grid of the AVN train config ``cfg`` (its image size, V and A)."""
+  return {"image_wh": tuple(int(x) for x in cfg.data.image_wh),
+          "grid_sets": (f"num_views={cfg.model.num_views}", f"num_angles={cfg.model.num_angles}")}
+
+
+def _plan_pointnet_fas(inputs: TrialInputs) -> SourcePlan:
+  """Fang et al.'s orientations + FAS (:mod:`graspjax.pointnet.hybrid`): the point-cloud
+  network the trial's train stage trains from its train config (the ``pointnet``
+  comparator's stage when the configs agree, so no extra training), or its
+  ``checkpoint``; the AVH grid of ``avh_grid_config`` (an AVN train config file)."""
+  exp = inputs.exp
+  grid = {}
+  if exp.avh_grid_config:
+    grid = _avh_grid(resolve_train_config(exp.avh_grid_config, ()))
+  dump_config = inputs.dump_config(**grid)
+  if exp.checkpoint:
+    return SourcePlan(dump_config, checkpoint=exp.checkpoint)
+  return SourcePlan(dump_config, train=inputs.train_stage())
 
 
 def _plan_gt(inputs: TrialInputs) -> SourcePlan:
@@ -557,7 +577,7 @@ def _plan_gt(inputs: TrialInputs) -> SourcePlan:
 
 
 SOURCE_PLANNERS: dict[str, Callable[[TrialInputs], SourcePlan]] = {
-  "avn": _plan_avn, "gt": _plan_gt, "random": _plan_random}
+  "avn": _plan_avn, "gt": _plan_gt, "random": _plan_random, "pointnet_fas": _plan_pointnet_fas}
 """Candidate source -> the planner of its part of a trial; every other source is a
 comparator (:func:`_plan_comparator`)."""
 
