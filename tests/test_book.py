@@ -173,4 +173,4 @@ def test_a_pinned_commit_runs_in_its_own_worktree(fake_book):
     assert queue.status_lines(parent)[0].startswith(f"commit {parent[:12]} (HEAD is ")
   finally:
     subprocess.run(["git", "worktree", "remove", "--force", str(fake_book / "runs" / parent[:12] / "tree")],
-                   cwd=queue.ROOT, capture_output=True)
+                   cwd=queue.ROOT, capture_output=True, check=False)

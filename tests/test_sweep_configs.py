@@ -14,6 +14,23 @@ STUDIES = sorted(p for p in (ROOT / "experiments" / "configs").glob("study_*.py"
                  if p.name != "study_common.py")
 
 
+CPU_ONLY = {"study_softfas", "study_recipe", "study_compute"}  # studies without a graspnet scale
+
+
+def test_compute_curve_shares_the_main_tables_trainings_at_its_recipe_budget():
+  """The compute study's 1x rows are the main table's RealSense seed-0 trainings (no retrain);
+  the other budgets train anew with their own step counts."""
+  main = {(dict(t.labels)["method"], dict(t.labels)["camera"], t.experiment.seed): S.plan_trial(t, REF)
+          for t in S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_main.py:small"))}
+  compute = {(dict(t.labels)["method"], dict(t.labels)["budget"]): S.plan_trial(t, REF)
+             for t in S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_compute.py:small"))}
+  assert len(compute) == 6
+  for method in ("AVN(RGB)+FAS", "Fang et al. (point cloud)"):
+    assert compute[method, "1x"].train.key == main[method, "realsense", 0].train.key
+    steps = [compute[method, b].train.train_config.steps for b in ("1/3x", "1x", "3x")]
+    assert steps[0] * 3 == steps[1] and steps[1] * 3 == steps[2]
+
+
 def test_the_paper_studies_exist():
   names = {p.stem for p in STUDIES}
   assert {"study_main", "study_noise", "study_cross"} <= names
@@ -24,7 +41,7 @@ def test_the_paper_studies_exist():
 @pytest.mark.parametrize("scale", ["tiny", "small", "graspnet"])
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
 def test_study_config_expands(path, scale):
-  if path.stem == "study_softfas" and scale == "graspnet":  # no graspnet soft-FAS config
+  if path.stem in CPU_ONLY and scale == "graspnet":  # no graspnet scale
     with pytest.raises(ValueError, match="scale must be one of"):
       S.load_study(f"{path}:{scale}")
     return
@@ -125,7 +142,7 @@ def test_study_overrides_resolve_into_the_stages_configs(path):
   """Every train./tables./dump./evaluate. override of every trial resolves into its stage's
   typed config (planning refuses unknown fields), with the trial's camera and seed."""
   for scale in ("small", "graspnet"):
-    if path.stem == "study_softfas" and scale == "graspnet":
+    if path.stem in CPU_ONLY and scale == "graspnet":
       continue
     for t in S.expand_trials(S.load_study(f"{path}:{scale}")):
       plan = S.plan_trial(t, REF)

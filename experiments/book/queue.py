@@ -77,6 +77,11 @@ ENTRIES: tuple[Entry, ...] = (
         "cross-camera: train on one camera, test on each"),
   sweep("noise_small", "experiments/configs/study_noise.py:small",
         "depth noise: RGB, depth and RGB-D inputs and Fang et al. under Gaussian noise"),
+  sweep("compute_small", "experiments/configs/study_compute.py:small",
+        "AP against training compute for the AVN and Fang et al. (a third, one and three times "
+        "their recipes)"),
+  sweep("recipe_small", "experiments/configs/study_recipe.py:small",
+        "the paper's L2 loss, one change of the training at a time, against the BCE recipe"),
   sweep("ablation_loss_small", "experiments/configs/study_ablation_loss.py:small",
         "the AVH loss: L2 (paper), BCE, focal"),
   sweep("ablation_views_angles_small", "experiments/configs/study_ablation_views_angles.py:small",
@@ -241,7 +246,7 @@ def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dic
   log(f"[book] {e.name}: {' '.join(argv[2:] if argv[0] == sys.executable else argv)}")
   before = resource.getrusage(resource.RUSAGE_CHILDREN)
   start, started = time.time(), time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-  proc = subprocess.run(argv, cwd=cwd, env=env)
+  proc = subprocess.run(argv, cwd=cwd, env=env, check=False)
   after = resource.getrusage(resource.RUSAGE_CHILDREN)
   if proc.returncode != 0:
     raise RuntimeError(f"{e.name}: the command exited with {proc.returncode}; rerun the queue to "

@@ -223,6 +223,10 @@ class Book:
     return f"- {text}{shown} - **{v}**"
 
 
+def _text(c: Cell | None) -> str:
+  return "-" if c is None else c.text()
+
+
 def _hours(seconds) -> str:
   return "?" if seconds is None else f"{float(seconds) / 3600:.1f}"
 
@@ -340,7 +344,7 @@ def section_cross(b: Book) -> None:
   b.add("Mean AP over the three test splits, in the paper / here.", "")
   b.table(["method", "train", "test", "paper", "here"], rows)
   for test in CAMERAS:
-    other = [c for c in CAMERAS if c != test][0]
+    other = next(c for c in CAMERAS if c != test)
     drops = {m: drop(e.select("mean", method=m, train_camera=test, test_camera=test),
                      e.select("mean", method=m, train_camera=other, test_camera=test)) for m in (AVN, FANG)}
     claims.append(b.claim(f"tested on {test}: training on {other} costs {FANG} more AP than the AVN",
@@ -362,8 +366,8 @@ def section_noise(b: Book) -> None:
   b.source(e)
   sigmas = sorted({str(r["noise"]) for r in e.records}, key=float)
   modalities = sorted({str(r["modality"]) for r in e.records})
-  rows = [[m] + [(lambda c: "-" if c is None else c.text())(cell(e.select("mean", modality=m, noise=s)))
-                 for s in sigmas] for m in modalities]
+  rows = [[m] + [_text(cell(e.select("mean", modality=m, noise=s))) for s in sigmas]
+          for m in modalities]
   b.add("Mean AP over the test splits by the noise's standard deviation (m):", "")
   b.table(["input"] + sigmas, rows)
   claims = []
@@ -372,6 +376,22 @@ def section_noise(b: Book) -> None:
          for m in ("rgb", FANG)}
     claims.append(b.claim(f"noise {s} m: {FANG} loses more AP than the RGB AVN", difference(d[FANG], d["rgb"])))
   b.add(*claims, "")
+
+
+def section_compute(b: Book) -> None:
+  b.add("### Compute: does the gap to Fang et al. close with training?", "")
+  e = b.entry("compute_small")
+  if e is None:
+    return
+  b.source(e)
+  rows = []
+  for key, recs in _row_groups(e, "budget").items():
+    labels = dict(key)
+    c = cell(recs)
+    rows.append([labels.get("method", "?"), labels.get("budget", "?"), labels.get("images", "?"),
+                 "-" if c is None else c.text()])
+  b.add("RealSense, seed 0; mean AP over the test splits by training budget (images seen).", "")
+  b.table(["method", "budget", "training images", "mean AP"], rows)
 
 
 def section_robot(b: Book) -> None:
@@ -385,6 +405,7 @@ def section_robot(b: Book) -> None:
 
 
 ABLATIONS = (  # (entry, axis, the paper's setting or the default, what it varies)
+  ("recipe_small", "recipe", "l2", "the paper's L2 loss, one change of the training at a time"),
   ("ablation_loss_small", "loss", "l2", "the AVH loss"),
   ("ablation_views_angles_small", "V", "60", "views (V) x angles (A)"),
   ("ablation_friction_small", "friction", "0.4", "the label friction threshold"),
@@ -502,6 +523,7 @@ def render(entries: dict[str, Entry] | None = None, bench_dir: Path = BENCHMARKS
   b = Book(load_entries() if entries is None else entries)
   section_header(b)
   section_table_i(b)
+  section_compute(b)
   section_cross(b)
   section_noise(b)
   section_robot(b)
