@@ -269,11 +269,14 @@ def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dic
 
 def run_queue(only=(), allow_dirty: bool = False, engine: str = "", log=print,
               commit: str | None = None) -> int:
-  """Run the entries not done at ``commit`` (default HEAD, in the repository, whose tree
-  must be clean; another commit runs in its own worktree, :func:`checkout`)."""
-  head = head_commit()
-  commit = head if commit is None else git("rev-parse", "--verify", f"{commit}^{{commit}}")
-  tree = None if commit == head else checkout(commit)
+  """Run the entries not done at ``commit``: without one, HEAD's in the repository (whose
+  tree must be clean); a given commit (HEAD's too) in its own worktree (:func:`checkout`), so
+  that edits of the repository meanwhile do not reach the running entries."""
+  if commit is None:
+    commit, tree = head_commit(), None
+  else:
+    commit = git("rev-parse", "--verify", f"{commit}^{{commit}}")
+    tree = checkout(commit)
   if tree is None and not tree_is_clean() and not allow_dirty:
     log("[book] the tree has modified tracked files: commit them first (the book names the "
         "commit its numbers come from), pass --commit REV to run a committed state in its own "
