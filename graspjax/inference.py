@@ -391,17 +391,19 @@ def dump_mesh(batch_size: int, devices: int = 0):
   """``(mesh, per-call batch)`` of a detector dump.
 
   The ('data',) mesh (:func:`graspjax.training.mesh.make_mesh`) over the first ``n`` local
-  devices: ``devices``, or for 0 every local device but at most ``batch_size`` (a call
-  never holds fewer frames than devices); the per-call batch is ``batch_size`` rounded up
-  to a multiple of ``n``. One device: ``(None, batch_size)``, the unsharded single-device
-  call. Raises :class:`graspjax.config.ConfigError` naming ``devices`` when there are not
-  that many (or the dump runs in a multi-process JAX job, whose devices are not all local).
+  devices: ``devices``, or for 0 every local accelerator but at most ``batch_size`` (a call
+  never holds fewer frames than devices) and one device on a CPU host (its devices share
+  the same cores: splitting over them adds compilation and buys nothing); the per-call
+  batch is ``batch_size`` rounded up to a multiple of ``n``. One device: ``(None,
+  batch_size)``, the unsharded single-device call. Raises
+  :class:`graspjax.config.ConfigError` naming ``devices`` when there are not that many (or
+  the dump runs in a multi-process JAX job, whose devices are not all local).
   """
-  local = len(jax.local_devices())
-  if devices < 0 or devices > local:
-    raise config_lib.ConfigError(f"devices: expected 0 (every local device) to {local}, "
+  local = jax.local_devices()
+  if devices < 0 or devices > len(local):
+    raise config_lib.ConfigError(f"devices: expected 0 (every local device) to {len(local)}, "
                                  f"got {devices}")
-  n = devices or min(local, batch_size)
+  n = devices or (1 if local[0].platform == "cpu" else min(len(local), batch_size))
   if n == 1:
     return None, batch_size
   if jax.process_count() > 1:

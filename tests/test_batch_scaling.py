@@ -76,6 +76,7 @@ def _grads_of(before, after):
   return jax.tree.map(lambda a, b: (np.asarray(a, np.float64) - b) / SGD_RATE, before.params, after.params)
 
 
+@pytest.mark.slow  # the default run keeps the one-device case
 def test_per_device_statistics_are_each_shards_own():
   """4 devices, bn_statistics='device': the step's gradient is the mean of the gradients of
   the four shards, each computed alone on one device (its own batch statistics), its

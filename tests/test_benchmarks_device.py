@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "benchmarks"))
 
 import device  # noqa: E402
@@ -19,6 +21,7 @@ def test_peak_table():
   assert device.peak_bf16("cpu") is None
 
 
+@pytest.mark.slow  # 57 s here; run with -m slow before touching experiments/benchmarks/device.py
 def test_smoke_run_writes_every_section(tmp_path):
   out = tmp_path / "device.json"
   assert device.main(["--smoke", "--out", str(out)]) == 0

@@ -4,6 +4,7 @@ background writes and scenes spread over processes (``--engine local:N``)."""
 from __future__ import annotations
 
 import json
+import types
 
 import jax
 import numpy as np
@@ -75,8 +76,16 @@ def test_devices_round_the_batch_and_are_checked(capsys):
   assert inference.dump_mesh(4, 1) == (None, 4)
   mesh, bs = inference.dump_mesh(3, 2)
   assert mesh.size == 2 and bs == 4
-  mesh, bs = inference.dump_mesh(4)  # every device, but not more than a batch's frames
+  assert inference.dump_mesh(4) == (None, 4)  # a CPU host's devices share its cores: one
+
+
+def test_every_accelerator_but_not_more_than_a_batch(monkeypatch):
+  gpus = [types.SimpleNamespace(platform="gpu")] * 8
+  monkeypatch.setattr(jax, "local_devices", lambda: gpus)
+  mesh, bs = inference.dump_mesh(4)
   assert mesh.size == 4 and bs == 4
+  mesh, bs = inference.dump_mesh(6, 4)
+  assert mesh.size == 4 and bs == 8
   with pytest.raises(ValueError, match="devices: expected 0"):
     inference.dump_mesh(4, len(jax.local_devices()) + 1)
 

@@ -103,6 +103,7 @@ def test_window_covers_every_point_in_any_gripper_box(frames):
   assert checked > 10000
 
 
+@pytest.mark.slow  # the default run keeps the brute-force twins
 def test_window_larger_than_the_image_is_clamped_and_exact():
   """A 48x64 image with a 64 px window: the window is clamped to 48x64 (every pixel),
   so every candidate is covered and the result is the brute force's; the image padded

@@ -116,6 +116,7 @@ def _block_scene():
   return depth.astype(np.float32), K, p, R
 
 
+@pytest.mark.slow  # the default run keeps the voxel-reference twins
 def test_hidden_finger_behind_a_known_occluder():
   """The finger behind the face spans depth (p_z + w/2, p_z + w/2 + f) with p_z = face -
   2 mm: it meets the occupied volume [face, face + t] iff w/2 < t + 2 mm, so the search

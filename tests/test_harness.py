@@ -130,6 +130,7 @@ def test_ggcnn_trains_dumps_and_scores_through_the_commands(tmp_path, tiny_datas
                    "--frames", "1", "--dump", str(dump), "--quiet"]) == 0
 
 
+@pytest.mark.slow  # the default run keeps the sweep's Ray-against-local test
 def test_evaluate_spreads_scenes_over_processes_with_the_same_results(tmp_path, tiny_dataset):
   from graspjax.data.graspnet import GraspNetDataset
   from graspjax.evaluation import scoring

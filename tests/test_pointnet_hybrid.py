@@ -86,6 +86,7 @@ def test_pointnet_fas_needs_a_checkpoint(tiny_dataset, tmp_path):
     inference.dump(tiny_dataset, [100], tmp_path / "out", cfg, progress=False, log=None)
 
 
+@pytest.mark.slow  # the default run keeps the class twin and the max-score rule
 def test_pointnet_fas_dumps_the_given_orientations(tiny_dataset, tmp_path):
   """With a stand-in predictor that returns the random source's grasps of the frame, the
   dump finds grasps (FAS searches those orientations at those cells) and the record names

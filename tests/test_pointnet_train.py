@@ -38,6 +38,7 @@ def setup(tiny_dataset):
   return cfg, batch
 
 
+@pytest.mark.slow  # the default run trains it through the loop (test_training_loop)
 def test_loss_decreases_on_a_fixed_batch(setup):
   cfg, batch = setup
   assert batch["objectness"].any() and (batch["mu"] > 0).any()

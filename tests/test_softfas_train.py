@@ -112,6 +112,7 @@ def test_gradient_reaches_the_avn_and_the_gripper(fixture_batch):
   assert np.all(np.abs(g_gripper[learned]) > 1e-6), g_gripper
 
 
+@pytest.mark.slow  # the default run keeps the soft search's finite differences (test_fas_soft)
 def test_finite_differences_of_the_new_loss(fixture_batch):
   # (a) the ranking terms along a random direction of the AVN parameters (unit norm over
   # all of them: the step moves the outputs by less than the gaps between candidates)
@@ -214,6 +215,7 @@ def test_a_run_restores_and_reads_as_an_avn_run(tmp_path):
     softfas_config("softfas.learn_dims=[finger]").validate()
 
 
+@pytest.mark.slow  # the default run keeps the inactive step, bit for bit
 def test_factored_soft_fas_is_the_reference(fixture_batch):
   """The training kernel against graspjax.search.soft.soft_fas (its slow twin): values and the
   gradients w.r.t. the gripper dimensions, on every class of a grid of cells, with and

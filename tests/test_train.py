@@ -103,6 +103,7 @@ def test_topk_counts_match_loop():
   np.testing.assert_allclose(s["recall@1"], want["hits@1"] / want["positives"])
 
 
+@pytest.mark.slow  # the default run keeps the loop's NaN stop (test_training_loop)
 def test_nan_loss_stops_with_a_clear_error(tmp_path):
   cfg = tiny_config("steps=4", "log_every=2", "mesh_shape=[1]", "optim.learning_rate=1e30",
                     "loss.kind=l2", "checkpoint_every=100")

@@ -26,9 +26,10 @@ from graspjax.avn import trainer as train
 STEPS = 8
 RUN = [f"steps={STEPS}", "checkpoint_every=3", "mesh_shape=[4]", "log_every=2", "optim.learning_rate=1e-3"]
 
-# Each test starts 2-3 extra JAX processes; both together take ~80 s on 2 idle cores, so
-# they stay in the default run (they are the acceptance tests of the multi-host and
-# resume paths). `-m "not multiprocess"` leaves them out.
+# Each test starts 2-3 extra JAX processes (about a minute each on 2 cores), so they run
+# with -m slow; the default run checks each process's rows of the global batches
+# (test_pipeline) and kills and resumes every trainer in one process (test_training_loop).
+# `-m "not multiprocess"` leaves them out.
 pytestmark = [pytest.mark.multiprocess]
 
 
@@ -69,6 +70,7 @@ def _free_port() -> int:
     return s.getsockname()[1]
 
 
+@pytest.mark.slow  # the default run checks each process's rows of the global batches (test_pipeline)
 def test_two_processes_match_one(reference, tmp_path):
   workdir = tmp_path / "run"
   port = _free_port()

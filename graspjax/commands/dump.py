@@ -32,8 +32,8 @@ def register(sub) -> None:
                  help="network input W,H (sources gt/random/pointnet_fas; avn takes the "
                  "checkpoint's)")
   p.add_argument("--batch-size", type=int, default=4,
-                 help="frames per detector call, split over the local devices (rounded up to a "
-                 "multiple of them)")
+                 help="frames per detector call, split over the local accelerators (rounded up "
+                 "to a multiple of them)")
   p.add_argument("--readers", type=int, default=0,
                  help="threads reading frames ahead of the device (default 0: the host's cores; "
                  "results do not depend on it)")
