@@ -174,3 +174,18 @@ def test_a_pinned_commit_runs_in_its_own_worktree(fake_book):
   finally:
     subprocess.run(["git", "worktree", "remove", "--force", str(fake_book / "runs" / parent[:12] / "tree")],
                    cwd=queue.ROOT, capture_output=True, check=False)
+
+
+def test_an_entry_runs_its_before_commands_first(fake_book):
+  script = ("import pathlib, sys; d = pathlib.Path(sys.argv[1]); d.mkdir(parents=True, exist_ok=True); "
+            "f = d / 'results.json'; f.write_text((f.read_text() if f.exists() else '') + sys.argv[2])")
+  step = lambda tag: (sys.executable, "-c", script, "{workdir}", tag)  # noqa: E731
+  queue.ENTRIES = (queue.Entry("first_tiny", step("main"), ("results.json",), "c", (step("a"), step("b"))),)
+  assert queue.run_queue(allow_dirty=True, log=lambda *_: None) == 0
+  published = fake_book / "results" / "first_tiny"
+  assert (published / "results.json").read_text() == "abmain"
+  assert json.loads((published / "provenance.json").read_text())["command"].count(" && ") == 2
+  failing = queue.Entry("first_tiny", step("main"), ("results.json",), "c",
+                        ((sys.executable, "-c", "raise SystemExit(4)"),))
+  with pytest.raises(RuntimeError, match="exited with 4"):
+    queue.run_entry(failing, "e" * 40, log=lambda *_: None)

@@ -14,7 +14,7 @@ STUDIES = sorted(p for p in (ROOT / "experiments" / "configs").glob("study_*.py"
                  if p.name != "study_common.py")
 
 
-CPU_ONLY = {"study_softfas", "study_recipe", "study_compute"}  # studies without a graspnet scale
+CPU_ONLY = {"study_softfas", "study_recipe", "study_compute", "study_store"}  # studies without a graspnet scale
 
 
 def test_compute_curve_shares_the_main_tables_trainings_at_its_recipe_budget():
@@ -29,6 +29,17 @@ def test_compute_curve_shares_the_main_tables_trainings_at_its_recipe_budget():
     assert compute[method, "1x"].train.key == main[method, "realsense", 0].train.key
     steps = [compute[method, b].train.train_config.steps for b in ("1/3x", "1x", "3x")]
     assert steps[0] * 3 == steps[1] and steps[1] * 3 == steps[2]
+
+
+def test_the_store_study_reuses_the_main_tables_png_trainings():
+  main = {(dict(t.labels)["method"], dict(t.labels)["camera"], t.experiment.seed): S.plan_trial(t, REF)
+          for t in S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_main.py:small"))}
+  store = {(dict(t.labels)["input"], t.experiment.seed): S.plan_trial(t, REF)
+           for t in S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_store.py:small"))}
+  for seed in (0, 1, 2):
+    assert store["PNG", seed].train.key == main["AVN(RGB)+FAS", "realsense", seed].train.key
+    cfg = store["store + device augmentation", seed].train.train_config
+    assert cfg.data.store.endswith("small_realsense_train") and cfg.data.augment == "device"
 
 
 def test_the_paper_studies_exist():

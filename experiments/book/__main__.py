@@ -42,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     todo = [queue.entry(n) for n in args.only] if args.only else [
       e for e in queue.ENTRIES if queue.state(e, commit) != "done"]
     for e in todo:
-      print(f"{e.name}: {' '.join(queue.command(e, commit)[2:])}")
+      for step in (*e.before, e.argv):
+        print(f"{e.name}: {' '.join(queue.command(e, commit, step)[2:])}")
     return 0
   try:
     return queue.run_queue(args.only, allow_dirty=args.allow_dirty, engine=args.engine, commit=args.commit)

@@ -55,19 +55,29 @@ class Entry:
     outputs: files or folders of the workdir copied into the results folder (a trailing
       ``?``: copied when present).
     claim: what it measures, in a few words (the book's sections refer to it).
+    before: commands run first, in order (e.g. building the frame store a study reads;
+      resumable, like the entry's own command).
   """
 
   name: str
   argv: tuple[str, ...]
   outputs: tuple[str, ...]
   claim: str
+  before: tuple[tuple[str, ...], ...] = ()
 
 
-def sweep(name: str, study: str, claim: str, *sets: str) -> Entry:
+def sweep(name: str, study: str, claim: str, *sets: str, before=()) -> Entry:
   """A ``graspjax sweep`` entry of ``study`` (``experiments/configs/study_X.py:SCALE``)."""
   argv = ("graspjax", "sweep", study, "--workdir", "{workdir}", "--stages", "{stages}", "--quiet",
           *EVAL_SETS, *sets)
-  return Entry(name, argv, ("results.json", "results.csv", "results.md", "plots?"), claim)
+  return Entry(name, argv, ("results.json", "results.csv", "results.md", "plots?"), claim,
+               tuple(before))
+
+
+SMALL_STORE = ("graspjax", "store", "build", "--dataset", "data/synthetic_small", "--camera",
+               "realsense", "--split", "train", "--out", "data/stores/small_realsense_train",
+               "--quiet")
+"""The frame store ``study_store.py:small`` trains from (resumable; a finished one is kept)."""
 
 
 ENTRIES: tuple[Entry, ...] = (
@@ -98,6 +108,9 @@ ENTRIES: tuple[Entry, ...] = (
         "occlusion-aware FAS"),
   sweep("batch_small", "experiments/configs/study_batch.py:small",
         "global batch 8 against 32 at equal training images, square-root learning-rate rule"),
+  sweep("store_small", "experiments/configs/study_store.py:small",
+        "training from the frame store with device augmentation against from the PNGs",
+        before=(SMALL_STORE,)),
 )
 """The canonical entries, in the order the queue runs them (the paper's claims first)."""
 
@@ -179,9 +192,10 @@ def _fill(argv, workdir, stages) -> list[str]:
   return [str(a).replace("{workdir}", str(workdir)).replace("{stages}", str(stages)) for a in argv]
 
 
-def command(e: Entry, commit: str) -> list[str]:
+def command(e: Entry, commit: str, argv: tuple[str, ...] | None = None) -> list[str]:
+  """The entry's command (or one of its ``before`` commands) with its folders filled in."""
   workdir, stages = workdirs(commit, e)
-  argv = _fill(e.argv, workdir, stages)
+  argv = _fill(e.argv if argv is None else argv, workdir, stages)
   if argv[0] == "graspjax":  # the environment's entry point, not whatever is on PATH
     argv = [sys.executable, "-m", "graspjax.cli", *argv[1:]]
   return argv
@@ -238,23 +252,26 @@ def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dic
   """Run one entry to completion and publish it; returns its provenance record. ``tree``:
   the checkout of ``commit`` to run in (None: the repository itself, at ``commit``)."""
   workdir, _ = workdirs(commit, e)
-  argv = command(e, commit)
   cwd, env = ROOT, None
   if tree is not None:  # the checkout's sources, outputs in the repository's runs/
     cwd, env = tree, {**os.environ, "PYTHONPATH": f"{tree}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    argv = [str(ROOT / a) if a.startswith("runs/") else a for a in argv]
-  log(f"[book] {e.name}: {' '.join(argv[2:] if argv[0] == sys.executable else argv)}")
   before = resource.getrusage(resource.RUSAGE_CHILDREN)
   start, started = time.time(), time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-  proc = subprocess.run(argv, cwd=cwd, env=env, check=False)
+  for step in (*e.before, e.argv):
+    argv = command(e, commit, step)
+    if tree is not None:
+      argv = [str(ROOT / a) if a.startswith("runs/") else a for a in argv]
+    log(f"[book] {e.name}: {' '.join(argv[2:] if argv[0] == sys.executable else argv)}")
+    proc = subprocess.run(argv, cwd=cwd, env=env, check=False)
+    if proc.returncode != 0:
+      raise RuntimeError(f"{e.name}: the command exited with {proc.returncode}; rerun the queue "
+                         f"to resume it (finished stages are kept in {workdir.parent / 'stages'})")
   after = resource.getrusage(resource.RUSAGE_CHILDREN)
-  if proc.returncode != 0:
-    raise RuntimeError(f"{e.name}: the command exited with {proc.returncode}; rerun the queue to "
-                       f"resume it (finished stages are kept in {workdir.parent / 'stages'})")
   record = {
     "name": e.name, "claim": e.claim, "commit": commit,
-    "command": " ".join(_fill(e.argv, f"runs/book/{commit[:12]}/{e.name}",
-                              f"runs/book/{commit[:12]}/stages")),
+    "command": " && ".join(" ".join(_fill(a, f"runs/book/{commit[:12]}/{e.name}",
+                                          f"runs/book/{commit[:12]}/stages"))
+                           for a in (*e.before, e.argv)),
     "started": started, "wall_s": round(time.time() - start, 1),
     "cpu_s": round((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), 1),
     "machine": machine(),

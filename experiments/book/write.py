@@ -414,6 +414,7 @@ ABLATIONS = (  # (entry, axis, the paper's setting or the default, what it varie
   ("ablation_fas_small", "fas_grid", "paper", "the FAS search grid"),
   ("occlusion_small", "fas", "paper grid, no occlusion (default)", "occlusion-aware FAS"),
   ("batch_small", "batch", "8", "the global batch (equal training images)"),
+  ("store_small", "input", "PNG", "training from the frame store, augmented on the device"),
 )
 
 
