@@ -71,6 +71,8 @@ def test_the_canonical_entries_name_studies_that_exist():
   assert len(names) == len(set(names)) and "main_small" in names
   for e in queue.ENTRIES:
     assert e.claim
+    if e.argv[:3] == ("python", "-m", "experiments.book.robot"):
+      continue  # the robot entry plans study_main (test_the_robot_entry_...)
     study = next(a for a in e.argv if a.startswith("experiments/configs/"))
     assert (queue.ROOT / study.split(":")[0]).is_file(), study
   with pytest.raises(KeyError, match="no canonical entry 'nope'"):
@@ -189,3 +191,25 @@ def test_an_entry_runs_its_before_commands_first(fake_book):
                         ((sys.executable, "-c", "raise SystemExit(4)"),))
   with pytest.raises(RuntimeError, match="exited with 4"):
     queue.run_entry(failing, "e" * 40, log=lambda *_: None)
+
+
+def test_the_robot_entry_runs_the_main_tables_trained_detectors(tmp_path, monkeypatch):
+  """Every protocol x detector x seed is one simulate-protocol run; the trained ones read the
+  main table's RealSense model of their seed from the stage store (planned, not built)."""
+  from experiments.book import robot
+  from graspjax.sweep import keys
+
+  monkeypatch.setattr(keys, "dataset_digest", lambda path: "d" * 16)
+  stages = tmp_path / "stages"
+  todo = robot.runs(stages, tmp_path / "robot")
+  assert len(todo) == 2 * (len(robot.TRAINED) + len(robot.UNTRAINED)) * 3
+  ckpts = robot.checkpoints(stages)
+  for protocol, row, seed, cmd in todo:
+    assert cmd[cmd.index("--seed") + 1] == str(seed) and cmd[cmd.index("--protocol") + 1] == protocol
+    if (row, seed) in ckpts:  # trained: its own seed's model
+      assert cmd[cmd.index("--checkpoint") + 1] == str(ckpts[row, seed])
+    else:
+      assert "--image-wh" in cmd and "--checkpoint" not in cmd
+  keys_by_seed = {str(ckpts["AVN(RGB)+FAS", s]) for s in (0, 1, 2)}
+  assert len(keys_by_seed) == 3 and all(k.startswith(str(stages / "train-")) for k in keys_by_seed)
+  assert robot.main(["--stages", str(stages), "--workdir", str(tmp_path / "robot")]) == 1  # no models

@@ -6,10 +6,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from experiments.book import queue, write
+from experiments.book import queue, robot, write
 
 
 def main(argv: list[str] | None = None) -> int:
+  argv = sys.argv[1:] if argv is None else argv
+  if argv[:1] == ["robot"]:  # the robot entry's own command line (experiments/book/robot.py)
+    return robot.main(argv[1:])
   ap = argparse.ArgumentParser(prog="python -m experiments.book", description=__doc__.splitlines()[0])
   sub = ap.add_subparsers(dest="cmd", required=True)
   q = sub.add_parser("queue", help="run the entries not done at HEAD, in order (resumable)")

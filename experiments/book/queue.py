@@ -108,6 +108,10 @@ ENTRIES: tuple[Entry, ...] = (
         "occlusion-aware FAS"),
   sweep("batch_small", "experiments/configs/study_batch.py:small",
         "global batch 8 against 32 at equal training images, square-root learning-rate rule"),
+  Entry("robot_small", ("python", "-m", "experiments.book.robot", "--stages", "{stages}",
+                        "--workdir", "{workdir}"), ("results.json",),
+        "the paper's robot protocols in simulation: the main table's RealSense detectors and "
+        "three oracles or floors, three protocol seeds (after main_small)"),
   sweep("store_small", "experiments/configs/study_store.py:small",
         "training from the frame store with device augmentation against from the PNGs",
         before=(SMALL_STORE,)),
@@ -198,6 +202,8 @@ def command(e: Entry, commit: str, argv: tuple[str, ...] | None = None) -> list[
   argv = _fill(e.argv if argv is None else argv, workdir, stages)
   if argv[0] == "graspjax":  # the environment's entry point, not whatever is on PATH
     argv = [sys.executable, "-m", "graspjax.cli", *argv[1:]]
+  elif argv[0] == "python":
+    argv = [sys.executable, *argv[1:]]
   return argv
 
 

@@ -65,8 +65,11 @@ def load_entries(results_dir: Path = queue.RESULTS) -> dict[str, Entry]:
     if not (folder / "results.json").is_file() or not (folder / "provenance.json").is_file():
       continue
     data = json.loads((folder / "results.json").read_text())
-    out[e.name] = Entry(e.name, R.results_to_records(data["trials"]),
-                        json.loads((folder / "provenance.json").read_text()))
+    provenance = json.loads((folder / "provenance.json").read_text())
+    if "trials" in data:
+      out[e.name] = Entry(e.name, R.results_to_records(data["trials"]), provenance)
+    else:  # the robot entry: pooled protocol results, kept beside the provenance
+      out[e.name] = Entry(e.name, [], {**provenance, "pooled": data.get("pooled", [])})
   return out
 
 
@@ -400,8 +403,25 @@ def section_robot(b: Book) -> None:
         f"({100 * paper.ROBOT_SINGLE[0] / paper.ROBOT_SINGLE[1]:.1f}%) and {paper.ROBOT_CLUTTER[0]} objects "
         f"cleared in {paper.ROBOT_CLUTTER[1]} attempts ({100 * paper.ROBOT_CLUTTER[0] / paper.ROBOT_CLUTTER[1]:.1f}%) "
         "on a UR5. Not testable here: there is no robot. The simulated protocols "
-        "(`graspjax simulate-protocol`, docs/simulation.md) stand in; they are not in the "
-        "canonical queue yet, so this book has no simulated row.", "")
+        "(`graspjax simulate-protocol`, docs/simulation.md) stand in: they test the "
+        "detectors against each other, not the paper's absolute rates.", "")
+  e = b.entry("robot_small")
+  if e is None:
+    return
+  b.source(e)
+  rows = []
+  for p in e.provenance.get("pooled", []):
+    rows.append([p["protocol"], p["detector"], _rate(p.get("fitting")), _rate(p.get("all"))])
+  b.add("Success rate, pooled over three protocol seeds [95% interval resampling seeds, then "
+        "objects (single) or scenes (clutter)]:", "")
+  b.table(["protocol", "detector", "objects that fit the gripper", "all objects"], rows)
+
+
+def _rate(r: dict | None) -> str:
+  if not r or r.get("rate") is None:
+    return "-"
+  lo, hi = r["interval"]
+  return f"{100 * r['rate']:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]"
 
 
 ABLATIONS = (  # (entry, axis, the paper's setting or the default, what it varies)
