@@ -242,5 +242,5 @@ def test_the_check_catches_each_kind():
              "cd /ho" "me/user")
   for text in samples:
     assert any(p.search(text) for p, _ in UNTIED), text
-  for text in ("rounds to 3 decimals", "an issue with 2 cameras", "a/work/b", "runs/book/x", "--rounds 3"):
+  for text in ("rounds to 3 decimals", "an issue with 2 cameras", "a/wo" "rk/b", "runs/book/x", "--rounds 3"):
     assert not any(p.search(text) for p, _ in UNTIED), text

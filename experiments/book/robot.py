@@ -97,8 +97,8 @@ def main(argv=None) -> int:
   args = ap.parse_args(argv)
   stages, workdir = Path(args.stages), Path(args.workdir)
   todo = runs(stages, workdir)
-  missing = sorted({str(Path(c[c.index("--checkpoint") + 1]))
-                    for *_, c in todo if "--checkpoint" in c} - {str(p) for p in stages.glob("*/out")})
+  trained = {Path(c[c.index("--checkpoint") + 1]) for *_, c in todo if "--checkpoint" in c}
+  missing = sorted(str(p) for p in trained if not (p.parent / "result.json").is_file())  # finished
   if args.dry_run:
     print("\n".join(" ".join(c[2:]) for *_, c in todo))
     return 0
@@ -106,8 +106,9 @@ def main(argv=None) -> int:
     print(f"experiments.book robot: {len(missing)} trained model(s) are not in {stages} (first: "
           f"{missing[0]}); run the main_small entry first", file=sys.stderr)
     return 1
-  for _, _, _, cmd in todo:
+  for i, (protocol, row, seed, cmd) in enumerate(todo, 1):
     if not (Path(cmd[cmd.index("--out") + 1]) / "protocol.json").is_file():
+      print(f"[robot] {i}/{len(todo)}: {protocol}, {row}, seed {seed}", flush=True)
       subprocess.run(cmd, check=True)
   pooled = []
   for protocol in PROTOCOLS:

@@ -125,27 +125,13 @@ def difference(a: list[dict], b: list[dict], metric: str = "AP") -> Difference |
   return Difference(*R.difference_interval(ga, gb, metric), seeds=False)
 
 
-def _resampled_means(records: list[dict], metric: str, rng, samples: int) -> np.ndarray:
-  """Bootstrap resamples of the records' mean (scenes, then frames within them, per split)."""
-  groups = _groups(records)
-  stats = np.zeros(samples)
-  for group in groups:
-    values = np.asarray([g[metric] for g in group], np.float64).mean(0)  # (scenes, frames)
-    n_s, n_f = values.shape
-    scenes = rng.integers(0, n_s, (samples, n_s))
-    frames = rng.integers(0, n_f, (samples, n_s, n_f))
-    stats += values[scenes[..., None], frames].mean((1, 2))
-  return stats / len(groups)
-
-
 def unpaired_difference(a: list[dict], b: list[dict], metric: str = "AP") -> Difference | None:
   """``a - b`` for cells scored on different images (e.g. two test splits): each resampled
   on its own images, the interval of the difference of the resampled means."""
   if not a or not b or any("_images" not in r for r in a + b):
     return None
   rng = np.random.default_rng(R.BOOTSTRAP_SEED)
-  diff = (_resampled_means(a, metric, rng, R.BOOTSTRAP_SAMPLES)
-          - _resampled_means(b, metric, rng, R.BOOTSTRAP_SAMPLES))
+  diff = R.bootstrap_means(_groups(a), metric, rng) - R.bootstrap_means(_groups(b), metric, rng)
   lo, hi = np.quantile(diff, [0.025, 0.975])
   value = float(np.mean([r[metric] for r in a]) - np.mean([r[metric] for r in b]))
   return Difference(value, float(lo), float(hi), seeds=False)
@@ -204,10 +190,14 @@ class Book:
     self.add("")
 
   def entry(self, name: str) -> Entry | None:
+    """The published entry ``name`` with its provenance line added, or None with a line
+    saying it is pending and which command makes it."""
     e = self.entries.get(name)
     if e is None:
       self.add(f"*Pending:* `{name}` is not published yet; "
                f"`python -m experiments.book queue --only {name}` makes it.", "")
+    else:
+      self.source(e)
     return e
 
   def source(self, e: Entry) -> None:
@@ -295,7 +285,6 @@ def section_table_i(b: Book) -> None:
   e = b.entry("main_small")
   if e is None:
     return
-  b.source(e)
   for camera in CAMERAS:
     rows = []
     for paper_row, ours in TABLE_I_ROWS:
@@ -305,7 +294,7 @@ def section_table_i(b: Book) -> None:
       row = [ours]
       for s, c in zip(SPLITS, cells):
         row += ["-" if paper_row is None else _paper_cell(paper_row, camera, s),
-                "-" if c is None else c.text()]
+                _text(c)]
       rows.append(row)
     b.add(f"**{camera}**: AP in the paper / here (mean over seeds [95% interval]).", "")
     b.table(["method"] + [f"{s} {w}" for s in SPLITS for w in ("paper", "here")], rows)
@@ -336,14 +325,13 @@ def section_cross(b: Book) -> None:
   e = b.entry("cross_small")
   if e is None:
     return
-  b.source(e)
   rows, claims = [], []
   for method, ours in (("Fang et al.", FANG), ("RGBD-Grasp", AVN)):
     for train in CAMERAS:
       for test in CAMERAS:
         c = cell(e.select("mean", method=ours, train_camera=train, test_camera=test))
         p = paper.CROSS[(method, train, test)]
-        rows.append([ours, train, test, f"{sum(p) / 3:.1f}", "-" if c is None else c.text()])
+        rows.append([ours, train, test, f"{sum(p) / 3:.1f}", _text(c)])
   b.add("Mean AP over the three test splits, in the paper / here.", "")
   b.table(["method", "train", "test", "paper", "here"], rows)
   for test in CAMERAS:
@@ -366,7 +354,6 @@ def section_noise(b: Book) -> None:
   e = b.entry("noise_small")
   if e is None:
     return
-  b.source(e)
   sigmas = sorted({str(r["noise"]) for r in e.records}, key=float)
   modalities = sorted({str(r["modality"]) for r in e.records})
   rows = [[m] + [_text(cell(e.select("mean", modality=m, noise=s))) for s in sigmas]
@@ -386,13 +373,12 @@ def section_compute(b: Book) -> None:
   e = b.entry("compute_small")
   if e is None:
     return
-  b.source(e)
   rows = []
   for key, recs in _row_groups(e, "budget").items():
     labels = dict(key)
     c = cell(recs)
     rows.append([labels.get("method", "?"), labels.get("budget", "?"), labels.get("images", "?"),
-                 "-" if c is None else c.text()])
+                 _text(c)])
   b.add("RealSense, seed 0; mean AP over the test splits by training budget (images seen).", "")
   b.table(["method", "budget", "training images", "mean AP"], rows)
 
@@ -408,7 +394,6 @@ def section_robot(b: Book) -> None:
   e = b.entry("robot_small")
   if e is None:
     return
-  b.source(e)
   rows = []
   for p in e.provenance.get("pooled", []):
     rows.append([p["protocol"], p["detector"], _rate(p.get("fitting")), _rate(p.get("all"))])
@@ -448,7 +433,6 @@ def section_beyond(b: Book) -> None:
     e = b.entry(name)
     if e is None:
       continue
-    b.source(e)
     groups = _row_groups(e, axis)
     ref = [k for k in groups if dict(k).get(axis) == reference]
     rows = []
@@ -457,7 +441,7 @@ def section_beyond(b: Book) -> None:
       d = None if not ref or key == ref[0] else difference(recs, groups[ref[0]])
       if d is not None:
         b.differences += 1
-      rows.append([", ".join(f"{k}={v}" for k, v in key), "-" if c is None else c.text(),
+      rows.append([", ".join(f"{k}={v}" for k, v in key), _text(c),
                    "reference" if ref and key == ref[0] else ("-" if d is None else d.text())])
     b.table(["row", "mean AP", f"difference to {axis}={reference}"], rows)
 

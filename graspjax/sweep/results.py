@@ -53,16 +53,23 @@ def bootstrap_interval(groups: list[list[dict]], metric: str = "AP", level: floa
   over trials and images; the statistic is the mean of the splits' means, as the
   ``mean`` split is. Returns the ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles.
   """
-  rng = np.random.default_rng(seed)
+  stats = bootstrap_means(groups, metric, np.random.default_rng(seed), samples)
+  lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
+  return float(lo), float(hi)
+
+
+def bootstrap_means(groups: list[list[dict]], metric: str, rng: np.random.Generator,
+                    samples: int = BOOTSTRAP_SAMPLES) -> np.ndarray:
+  """``samples`` resampled means of one cell (the statistic of :func:`bootstrap_interval`,
+  whose ``groups`` these are), drawn from ``rng``: for cells scored on different images,
+  resample each from one generator and compare the draws."""
   stats = np.zeros(samples)
   for group in groups:
     _check_same_images("bootstrap_interval", group, "trials of one cell")
     values = np.asarray([g[metric] for g in group], np.float64).mean(0)  # (scenes, frames)
     scenes, frames = _image_draws(rng, *values.shape, samples)
     stats += values[scenes[..., None], frames].mean((1, 2))
-  stats /= len(groups)
-  lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
-  return float(lo), float(hi)
+  return stats / len(groups)
 
 
 def difference_interval(groups_a: list[list[dict]], groups_b: list[list[dict]], metric: str = "AP",
