@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from graspjax.io import atomic_save_npy
+from graspjax.io import NPY_READS, atomic_save_npy
 from graspjax.label_grid import GRASP_HEIGHT
 
 GRASP_ARRAY_LEN = 17
@@ -309,7 +309,8 @@ def read_dump(path, validate: bool = True) -> np.ndarray:
   if not path.is_file():
     raise GraspArrayError(f"{path}: dump file does not exist (expected an (N, 17) .npy)")
   try:
-    arr = np.load(path, allow_pickle=False)
+    with NPY_READS:
+      arr = np.load(path, allow_pickle=False)
   except Exception as e:  # noqa: BLE001 - any unreadable file is reported the same way
     raise GraspArrayError(f"{path}: not a readable .npy file ({e})") from e
   arr = validate_grasp_array(arr, where=str(path)) if validate else arr.astype(np.float32)

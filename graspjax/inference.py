@@ -173,7 +173,8 @@ class DumpConfig:
     detector: decoding, FAS and NMS settings.
     labels: the ground-truth AVH's settings (``gt`` only).
     frame: how frames reach the network and FAS (:class:`FrameConfig`).
-    predictor_set: ``KEY=VALUE`` overrides of a comparator's config (its decoding).
+    predictor_set: ``KEY=VALUE`` overrides of a comparator's config (its decoding), or for
+      ``pointnet_fas`` of the point-cloud network's predictor that gives its grasps.
   """
 
   source: str = "avn"
@@ -222,7 +223,9 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
     overrides: ``KEY=VALUE`` of :class:`graspjax.search.detector.DetectorConfig` fields;
       ``labels.KEY=VALUE`` of the ground-truth AVH's :class:`graspjax.avn.labels.LabelConfig`
       (``gt`` only); ``frame.KEY=VALUE`` of :class:`FrameConfig` (for ``avn``,
-      ``frame.mode`` must be the model's).
+      ``frame.mode`` must be the model's); ``predictor.KEY=VALUE`` of the point-cloud
+      network's config whose grasps ``pointnet_fas`` searches (``pointnet_fas`` only; its
+      ``predictor_set``, as a comparator's overrides are).
 
   For a comparator source, ``overrides`` go to its own config (``predictor_set``).
 
@@ -248,6 +251,10 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
   label_sets = [o[len("labels."):] for o in overrides if o.startswith("labels.")]
   if label_sets and source != "gt":
     raise config_lib.ConfigError(f"--set labels.*: ground-truth AVH settings need --source gt, got {source}")
+  predictor_sets = [o[len("predictor."):] for o in overrides if o.startswith("predictor.")]
+  if predictor_sets and source != "pointnet_fas":
+    raise config_lib.ConfigError(f"--set predictor.*: settings of the point-cloud network whose "
+                                 f"grasps are searched need --source pointnet_fas, got {source}")
   frame_sets = [o[len("frame."):] for o in overrides if o.startswith("frame.")]
   frame = FrameConfig() if model_config is None else FrameConfig(mode=model_config.data.frame)
   frame = config_lib.apply_overrides(frame, frame_sets)
@@ -256,8 +263,8 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
                                  f"'{model_config.data.frame}' frames (PipelineConfig.frame); "
                                  f"the network must see frames as in training")
   try:
-    det = config_lib.apply_overrides(base, [o for o in overrides
-                                            if not o.startswith(("labels.", "frame."))])
+    det = config_lib.apply_overrides(base, [o for o in overrides if not o.startswith(
+      ("labels.", "frame.", "predictor."))])
   except ValueError as e:  # DetectorConfig.__post_init__
     raise config_lib.ConfigError(str(e)) from e
   w, h = (int(x) for x in image_wh)
@@ -266,7 +273,7 @@ def resolve_dump_config(source: str = "avn", camera: str = "realsense", override
   label_config = config_lib.apply_overrides(label_config, label_sets)
   return DumpConfig(source=source, camera=camera, seed=seed, frames=frames, frame_stride=frame_stride,
                     image_wh=(w, h), batch_size=batch_size, detector=det, labels=label_config,
-                    frame=frame)
+                    frame=frame, predictor_set=tuple(predictor_sets))
 
 
 def load_model(checkpoint: str | Path):
@@ -320,7 +327,8 @@ def predict_frame(rgb, depth, K, config: DumpConfig, model=None, checkpoint=None
                    jnp.asarray(depth_s)[None], jnp.asarray(K_s)[None], keys, det, cells)
     return detector.to_arrays(g)[0]
   if config.source == "pointnet_fas":  # Fang et al.'s grasps -> AVH (graspjax.pointnet.hybrid)
-    predict = model if model is not None else hybrid.load_predictor(checkpoint)
+    predict = model if model is not None else hybrid.load_predictor(checkpoint,
+                                                                    config.predictor_set)
     avh = hybrid.frame_avh(predict, rgb, depth, K, K_n, depth_n.shape, config)
   elif config.source == "random" or model is None:
     avh = random_avh(dataclasses.replace(config, image_wh=tuple(image_wh)))
@@ -549,12 +557,14 @@ def _search_depth(ds, scene: int, frame: int, rgb, K):
   return depth
 
 
-def _load_views(ds, scene: int, frame: int, config: DumpConfig):
+def _load_views(ds, scene: int, frame: int, config: DumpConfig, full_frame: bool = False):
   """Read, check and prepare one dataset frame: ``(rgb_n, depth_n, K_n, depth_s, K_s,
   cell_mask)``, the network's view, the searched one (from ``ds.search_depth`` when the
   dataset has one, see :func:`dump`) and the candidate cells of ``frame.workspace`` (None
   for ``all``; :func:`graspjax.search.workspace.candidate_cells`, the plane fitted to the
-  searched depth)."""
+  searched depth); with ``full_frame``, a seventh entry: the checked full-resolution
+  ``(rgb, depth, K)`` itself (:func:`read_frame`; the point-cloud network of
+  ``pointnet_fas`` reads it)."""
   rgb, depth, K = read_frame(ds, scene, frame)
   image_wh = tuple(config.image_wh)
   rgb_n, depth_n, K_n = frames_lib.network_frame(rgb, depth, K, image_wh, config.frame.mode)
@@ -566,6 +576,8 @@ def _load_views(ds, scene: int, frame: int, config: DumpConfig):
   cells = workspace_lib.candidate_cells(config.frame.workspace, image_wh, config.frame.mode,
                                         config.grid, searched, K, lambda: ds.label(scene, frame),
                                         config.frame.workspace_margin)
+  if full_frame:
+    return rgb_n, depth_n, K_n, depth_s, K_s, cells, (rgb, depth, K)
   return rgb_n, depth_n, K_n, depth_s, K_s, cells
 
 
@@ -677,7 +689,7 @@ def dump(dataset, scenes: Sequence[int], out: str | Path, config: DumpConfig, *,
   if config.source == "avn" and model is None:
     model = load_model(checkpoint)
   elif config.source == "pointnet_fas" and model is None:  # the point-cloud network's predictor
-    model = hybrid.load_predictor(checkpoint)
+    model = hybrid.load_predictor(checkpoint, config.predictor_set)
   out = Path(out)
   outputs.check_output_folder(out, "--out", {"--dataset": ds.root, "--checkpoint": checkpoint,
                                              "--tables": tables, **_input_roots(ds)})
@@ -887,8 +899,10 @@ def _dump_detector(ds, todo, config: DumpConfig, model, tables_root: Path, write
   chunks = [todo[i:i + bs] for i in range(0, len(todo), bs)]
   readers = resolve_readers(run.readers, len(todo))
 
+  full_frame = config.source == "pointnet_fas"  # its network reads the frame the readers read
+
   def load(item):
-    return _load_views(ds, item[0], item[1], config)
+    return _load_views(ds, item[0], item[1], config, full_frame)
 
   with (_progress_bar(len(todo), config, run.progress) as bar,
         contextlib.closing(_read_ahead(load, todo, readers, 2 * readers * bs)) as views,
@@ -916,7 +930,8 @@ def _detect_chunk(chunk, loaded, config: DumpConfig, model, gt, base_key, prepar
   loaded = loaded + [loaded[-1]] * (bs - n)  # pad the last call to the static batch size
   frame_ids = [(scene, frame) for scene, frame, _ in chunk]
   frame_ids += [frame_ids[-1]] * (bs - n)
-  rgb_n, depth_n, K_n, depth_s, K_s, cells = zip(*loaded)
+  fulls = [views[6] for views in loaded] if len(loaded[0]) > 6 else None  # pointnet_fas
+  rgb_n, depth_n, K_n, depth_s, K_s, cells = zip(*(views[:6] for views in loaded))
   rgb_n, depth_n, K_n, depth_s, K_s = (np.stack(x) for x in (rgb_n, depth_n, K_n, depth_s, K_s))
   cells = None if cells[0] is None else jnp.asarray(np.stack(cells))
   keys = jnp.stack([jax.random.fold_in(jax.random.fold_in(base_key, scene), frame)
@@ -934,7 +949,10 @@ def _detect_chunk(chunk, loaded, config: DumpConfig, model, gt, base_key, prepar
                    (model.variables, rgb_n, depth_n, K_n, depth_s, K_s, keys, cells),
                    model_config=model.config.model, loss_config=model.config.loss, det=det)
     return detector.to_arrays(g)[:n]
-  if gt is not None:  # a per-frame AVH: the ground truth's, or pointnet_fas's
+  if gt is not None and fulls is not None:  # pointnet_fas: its network on the frames read
+    avhs = jnp.stack([gt(scene, frame, d, k, full) for (scene, frame), d, k, full
+                      in zip(frame_ids, depth_n, K_n, fulls)])
+  elif gt is not None:  # a per-frame AVH: the ground truth's
     avhs = jnp.stack([gt(scene, frame, d, k)
                       for (scene, frame), d, k in zip(frame_ids, depth_n, K_n)])
   else:
@@ -983,9 +1001,15 @@ class _DumpPart:
 
 
 @functools.lru_cache(maxsize=2)
-def _worker_model(checkpoint: str):
-  """The AVN of ``checkpoint``, loaded once per worker process."""
-  return load_model(checkpoint)
+def _worker_model(source: str, checkpoint: str, predictor_set: tuple[str, ...] = ()):
+  """What a worker process's detector runs for ``source``, loaded once per process: the AVN
+  of ``checkpoint`` (``avn``), the point-cloud network's predictor (``pointnet_fas``, with
+  its ``predictor_set``), or None (``gt``, ``random``)."""
+  if source == "avn":
+    return load_model(checkpoint)
+  if source == "pointnet_fas":
+    return hybrid.load_predictor(checkpoint, predictor_set)
+  return None
 
 
 def _dump_part(part: _DumpPart) -> int:
@@ -995,7 +1019,7 @@ def _dump_part(part: _DumpPart) -> int:
   if part.config.source not in DETECTOR_SOURCES:
     _dump_comparator(part.ds, todo, part.config, part.checkpoint, lambda: None, run)
     return len(todo)
-  model = _worker_model(part.checkpoint) if part.config.source == "avn" else None
+  model = _worker_model(part.config.source, part.checkpoint, tuple(part.config.predictor_set))
   _dump_detector(part.ds, todo, part.config, model, Path(part.tables_root), lambda: None, run)
   return len(todo)
 
@@ -1005,8 +1029,9 @@ def _dump_spread(ds, todo, config: DumpConfig, checkpoint, tables_root: Path, en
   """The frames of ``todo`` spread over ``engine``: one task per scene (each scene's frames
   written by one process); a worker's readers default to its share of the host's cores
   (local) or the CPUs its task asks for (Ray)."""
-  if config.source == "avn" and not checkpoint:
-    raise InputError(f"--engine {engine!r}: the workers load the AVN from its checkpoint; "
+  if config.source in ("avn", "pointnet_fas") and not checkpoint:
+    what = "AVN" if config.source == "avn" else "point-cloud network"
+    raise InputError(f"--engine {engine!r}: the workers load the {what} from its checkpoint; "
                      f"pass checkpoint (--checkpoint RUN), not only a loaded model")
   readers = run.readers or (max(1, host_cores() // engine.workers) if engine.workers
                             else engine.placement.accelerated().threads)

@@ -20,6 +20,9 @@ names the target and what to do (free space, choose another folder) instead of t
 :func:`folder_lock` keeps two running commands from writing into one folder: an
 ``fcntl.flock`` on ``FOLDER/.graspjax.lock`` (holding the writer's pid), released by the
 kernel when the process ends, however it ends.
+
+:data:`NPY_READS` serialises numpy's reads of ``.npy`` / ``.npz`` files across threads (the
+input pipeline's and the dump's readers read them).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import errno
 import fcntl
 import os
 import tempfile
+import threading
 from pathlib import Path
 from typing import IO, Iterator
 
@@ -37,6 +41,15 @@ import numpy as np
 
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
+
+NPY_READS = threading.RLock()
+"""Held around every numpy file read that may run off the main thread (``np.load``, the
+``.npy`` header readers). numpy parses each array header with ``ast.literal_eval``, and
+CPython 3.11's AST constructor keeps one recursion counter per interpreter: a thread switch
+inside one parse (a garbage collection running a finaliser, for one) can fail another
+thread's with ``SystemError: AST constructor recursion depth mismatch``. It happened to a
+training whose reader threads loaded grasp tables; holding this lock (re-entrant) makes the
+parses one at a time."""
 
 
 LOCK_NAME = ".graspjax.lock"

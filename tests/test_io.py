@@ -96,3 +96,62 @@ def test_files_get_the_mode_open_would_give(tmp_path):
     f.write(b"x")
   mode = stat.S_IMODE((tmp_path / "a.bin").stat().st_mode)
   assert mode == stat.S_IMODE((tmp_path / "b.bin").stat().st_mode) == 0o666 & ~umask
+
+
+def test_numpy_reads_in_threads_parse_one_header_at_a_time(tmp_path, monkeypatch):
+  """The readers' numpy loads (grasp dumps, dataset .npy, lazy .npz members, grasp tables'
+  small fields) hold :data:`graspjax.io.NPY_READS`, so no two threads parse an array header
+  at once (CPython 3.11's AST constructor is not safe for that); plain ``np.load`` from the
+  same threads does overlap, so the check can fail."""
+  import ast
+  import threading
+  import time
+
+  from graspjax import grasps as grasps_lib
+  from graspjax.data import graspnet
+
+  np.save(tmp_path / "dump.npy", np.zeros((3, 17), np.float32))
+  np.save(tmp_path / "camK.npy", np.eye(3, dtype=np.float32))
+  np.savez(tmp_path / "members.npz", a=np.arange(4.0), b=np.ones((2, 2)))
+  inside, most, guard = [0], [0], threading.Lock()
+  parse = ast.literal_eval
+
+  def slow_parse(text):
+    with guard:
+      inside[0] += 1
+      most[0] = max(most[0], inside[0])
+    time.sleep(0.002)  # a thread switch in the middle of a parse
+    try:
+      return parse(text)
+    finally:
+      with guard:
+        inside[0] -= 1
+
+  monkeypatch.setattr(ast, "literal_eval", slow_parse)
+  reads = {
+    "dump": lambda: grasps_lib.read_dump(tmp_path / "dump.npy", validate=False),
+    "dataset npy": lambda: graspnet._load_npy(tmp_path / "camK.npy", (3,), 2, "intrinsics"),
+    "lazy npz": lambda: graspnet.LazyNpz(tmp_path / "members.npz").load("a"),
+    "np.load": lambda: np.load(tmp_path / "dump.npy"),
+  }
+  errors = []
+
+  def run(read):
+    try:
+      for _ in range(5):
+        read()
+    except Exception as e:  # noqa: BLE001 - reported below
+      errors.append(e)
+
+  for name, read in reads.items():
+    most[0] = 0
+    threads = [threading.Thread(target=run, args=(read,)) for _ in range(6)]
+    for t in threads:
+      t.start()
+    for t in threads:
+      t.join()
+    assert not errors, (name, errors[:1])
+    if name == "np.load":
+      assert most[0] > 1, "the instrumentation saw no overlap: the test cannot fail"
+    else:
+      assert most[0] == 1, (name, most[0])

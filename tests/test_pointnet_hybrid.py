@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from graspjax import config as config_lib
 from graspjax import geometry, inference
 from graspjax import grasps as grasps_lib
 from graspjax.avn import labels as labels_lib
@@ -86,14 +87,65 @@ def test_pointnet_fas_needs_a_checkpoint(tiny_dataset, tmp_path):
     inference.dump(tiny_dataset, [100], tmp_path / "out", cfg, progress=False, log=None)
 
 
+def test_pointnet_fas_passes_predictor_settings_to_the_point_cloud_network(tiny_dataset, tmp_path,
+                                                                          monkeypatch):
+  """``predictor.KEY=VALUE`` overrides reach the point-cloud network's predictor (and the
+  dump's record), the others the detector; other sources refuse them."""
+  cfg = inference.resolve_dump_config("pointnet_fas", "realsense",
+                                      ["predictor.decode.collision_detection=true", "top_n=200"],
+                                      image_wh=(64, 64), frames=1)
+  assert cfg.predictor_set == ("decode.collision_detection=true",) and cfg.detector.top_n == 200
+  assert inference.dump_record(cfg, None)["predictor_set"] == ["decode.collision_detection=true"]
+  for source in ("random", "gt"):
+    with pytest.raises(config_lib.ConfigError, match="predictor"):
+      inference.resolve_dump_config(
+        source, "realsense", ["predictor.decode.collision_detection=true"], image_wh=(64, 64))
+  seen = []
+
+  class Loaded(Exception):
+    pass
+
+  def load(checkpoint, overrides=()):
+    seen.append((str(checkpoint), tuple(overrides)))
+    raise Loaded
+
+  monkeypatch.setattr(hybrid, "load_predictor", load)
+  with pytest.raises(Loaded):
+    inference.dump(tiny_dataset, [100], tmp_path / "out", cfg, checkpoint=str(tmp_path / "run"),
+                   progress=False, log=None)
+  assert seen == [(str(tmp_path / "run"), ("decode.collision_detection=true",))]
+
+
+def test_spread_dump_workers_load_the_point_cloud_network(monkeypatch):
+  """A worker process of ``dump --engine local:N`` loads the point-cloud network for
+  ``pointnet_fas`` (with the dump's predictor settings), not nothing."""
+  calls = []
+
+  def load(checkpoint, overrides=()):
+    calls.append((checkpoint, overrides))
+    return "net"
+
+  monkeypatch.setattr(hybrid, "load_predictor", load)
+  inference._worker_model.cache_clear()
+  try:
+    sets = ("decode.collision_detection=true",)
+    assert inference._worker_model("pointnet_fas", "RUN", sets) == "net"
+    assert inference._worker_model("random", "", ()) is None
+  finally:
+    inference._worker_model.cache_clear()
+  assert calls == [("RUN", ("decode.collision_detection=true",))]
+
+
 @pytest.mark.slow  # the default run keeps the class twin and the max-score rule
 def test_pointnet_fas_dumps_the_given_orientations(tiny_dataset, tmp_path):
   """With a stand-in predictor that returns the random source's grasps of the frame, the
   dump finds grasps (FAS searches those orientations at those cells) and the record names
-  the source."""
+  the source; each frame's RGB is read once (the readers' read serves the network)."""
   from graspjax.data.graspnet import GraspNetDataset
 
   ds = GraspNetDataset(tiny_dataset, "realsense")
+  reads, read_rgb = [], ds.rgb
+  ds.rgb = lambda scene, frame: (reads.append((scene, frame)), read_rgb(scene, frame))[1]
   rnd = inference.resolve_dump_config("random", "realsense", ["top_n=200"], image_wh=(64, 64))
   given = {}
 
@@ -111,6 +163,7 @@ def test_pointnet_fas_dumps_the_given_orientations(tiny_dataset, tmp_path):
     g = np.load(grasps_lib.dump_path(tmp_path, 100, "realsense", frame))
     assert g.shape[1] == 17 and len(g) > 1, frame
   assert len(given) == 2
+  assert sorted(reads) == [(100, 0), (100, 1)]
 
 
 @pytest.mark.slow  # trains a tiny point-cloud network (a minute on two cores)

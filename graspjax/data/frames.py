@@ -26,6 +26,7 @@ import numpy as np
 import scipy.io
 
 from graspjax import geometry
+from graspjax.io import NPY_READS
 from graspjax.data.pipeline import crop_box
 
 PLAUSIBLE_DEPTH = (0.05, 20.0)  # metres: the median valid depth of a real scene lies here
@@ -48,7 +49,8 @@ def read_intrinsics(spec: str) -> tuple[np.ndarray, float | None]:
   path = Path(spec)
   if path.suffix.lower() == ".npy" and path.is_file():
     try:
-      K = np.load(path, allow_pickle=False)
+      with NPY_READS:
+        K = np.load(path, allow_pickle=False)
     except Exception as e:  # noqa: BLE001
       raise InputError(f"--intrinsics {path}: not a readable .npy ({e})") from e
     factor = None
@@ -100,7 +102,8 @@ def read_depth(path, scale: float | None) -> np.ndarray:
     raise InputError(f"--depth {path}: file does not exist")
   if path.suffix.lower() == ".npy":
     try:
-      raw = np.load(path, allow_pickle=False)
+      with NPY_READS:
+        raw = np.load(path, allow_pickle=False)
     except Exception as e:  # noqa: BLE001
       raise InputError(f"--depth {path}: not a readable .npy ({e})") from e
   else:

@@ -53,6 +53,7 @@ import numpy as np
 import scipy.io
 
 from graspjax import label_grid
+from graspjax.io import NPY_READS
 from graspjax.geometry import quaternion_to_matrix, viewpoint_to_matrix
 from graspjax.grasps import Grasps
 from graspjax.label_grid import GRASP_HEIGHT, SPLITS
@@ -79,11 +80,12 @@ class _Member:
 
 def _read_npy_header(fp, where: str):
   try:
-    version = np.lib.format.read_magic(fp)
-    if version == (1, 0):
-      shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
-    else:
-      shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+    with NPY_READS:
+      version = np.lib.format.read_magic(fp)
+      if version == (1, 0):
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+      else:
+        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
   except Exception as e:  # noqa: BLE001
     raise DatasetError(f"{where}: not a valid .npy member ({e})") from e
   return tuple(shape), fortran, np.dtype(dtype)
@@ -151,7 +153,7 @@ class LazyNpz:
         return np.zeros(m.shape, m.dtype)
       return np.memmap(self.path, dtype=m.dtype, mode="r", offset=m.data_offset,
                        shape=m.shape, order="F" if m.fortran_order else "C")
-    with np.load(self.path, allow_pickle=False) as z:
+    with NPY_READS, np.load(self.path, allow_pickle=False) as z:
       return z[name]
 
 
@@ -281,7 +283,8 @@ def _load_npy(path: Path, shape_tail: tuple | None = None, ndim: int | None = No
   if not path.is_file():
     raise DatasetError(f"{path}: file does not exist (expected {what})")
   try:
-    arr = np.load(path, allow_pickle=False)
+    with NPY_READS:
+      arr = np.load(path, allow_pickle=False)
   except Exception as e:  # noqa: BLE001
     raise DatasetError(f"{path}: not a readable .npy file ({e}); expected {what}") from e
   if arr.dtype.kind not in "fiu":

@@ -47,7 +47,7 @@ from graspjax import geometry as geo
 from graspjax import label_grid
 from graspjax.avn.labels import GraspTable, pad_table
 from graspjax.data.graspnet import GraspNetDataset
-from graspjax.io import atomic_open
+from graspjax.io import NPY_READS, atomic_open
 
 TABLE_VERSION = 1
 NUM_LABEL_VIEWS = label_grid.NUM_VIEWS
@@ -244,7 +244,7 @@ def read_table_arrays(path) -> dict:
   path = Path(path)
   if not path.is_file():
     raise FileNotFoundError(f"grasp table {path} does not exist (build it with `graspjax labels build`)")
-  with np.load(path) as f:
+  with NPY_READS, np.load(path) as f:
     data = {k: f[k] for k in f.files}
   missing = [k for k in _REQUIRED if k not in data]
   if missing:

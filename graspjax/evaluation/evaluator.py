@@ -45,6 +45,7 @@ from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from graspjax import grasps as grasps_lib
+from graspjax import io as io_lib
 from graspjax.evaluation import collision as collision_lib
 from graspjax.evaluation import force_closure as fc
 from graspjax.evaluation import tie_order
@@ -495,8 +496,9 @@ def scene_collisions(dataset, scene: int, frames: Sequence[int], selected: list,
   dataset.camera_poses(scene)  # checks the file (frames, shape)
   dataset.cam0_wrt_table(scene)
   # graspnetAPI uses the files' own values and dtypes (the dataset reader holds float32)
-  camera_poses = np.load(dataset.camera_dir(scene) / "camera_poses.npy", allow_pickle=False)
-  align = np.load(dataset.camera_dir(scene) / "cam0_wrt_table.npy", allow_pickle=False)
+  with io_lib.NPY_READS:
+    camera_poses = np.load(dataset.camera_dir(scene) / "camera_poses.npy", allow_pickle=False)
+    align = np.load(dataset.camera_dir(scene) / "cam0_wrt_table.npy", allow_pickle=False)
   table = _table_near_objects(models, table_points(cfg.voxel_size), align,
                               read_poses(dataset, scene, 0)[1], cfg)
   groups = []  # (frame index, grasp row indices, crop points)

@@ -37,7 +37,9 @@ Predictor = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 def load_predictor(checkpoint, overrides=()) -> Predictor:
   """The trained point-cloud network's predictor of a ``graspjax train`` workdir (the
-  ``pointnet`` comparator's: :func:`graspjax.pointnet.trainer.make_predictor`)."""
+  ``pointnet`` comparator's: :func:`graspjax.pointnet.trainer.make_predictor`), with
+  ``overrides`` (``KEY=VALUE``) of its config, as the comparator takes them (a dump's
+  ``--set predictor.KEY=VALUE``)."""
   if not checkpoint:
     raise ValueError("source pointnet_fas needs the point-cloud network's training workdir "
                      "(--checkpoint RUN of a PointNetTrainConfig run)")
@@ -108,14 +110,14 @@ def frame_avh(predict: Predictor, rgb, depth, K, K_n, image_hw, config) -> jax.A
 
 class DatasetAVH:
   """The ``pointnet_fas`` AVH of each dataset frame, called as the dump calls the ground
-  truth's: ``(scene, frame, depth_n, K_n) -> (G_H, G_W, V*A)``. The network sees the frame
-  ``read_frame(ds, scene, frame) -> (rgb, depth, K)`` gives
-  (:func:`graspjax.inference.read_frame`: the same full-resolution frame the ``pointnet``
-  comparator sees)."""
+  truth's: ``(scene, frame, depth_n, K_n[, full]) -> (G_H, G_W, V*A)``. The network sees the
+  full-resolution frame ``full = (rgb, depth, K)``, the one the dump's readers read ahead
+  (:func:`graspjax.inference.read_frame`: the same frame the ``pointnet`` comparator sees),
+  or, when none is given, the one ``read_frame(ds, scene, frame)`` reads again."""
 
   def __init__(self, ds, predict: Predictor, config, read_frame: Callable):
     self.ds, self.predict, self.config, self.read_frame = ds, predict, config, read_frame
 
-  def __call__(self, scene: int, frame: int, depth_n, K_n):
-    rgb, depth, K = self.read_frame(self.ds, scene, frame)
+  def __call__(self, scene: int, frame: int, depth_n, K_n, full=None):
+    rgb, depth, K = self.read_frame(self.ds, scene, frame) if full is None else full
     return frame_avh(self.predict, rgb, depth, K, K_n, np.shape(depth_n), self.config)
