@@ -34,3 +34,21 @@ def test_labels_build_and_show_labels(mini_dataset, tmp_path, capsys):  # noqa: 
   assert not np.array_equal(img[:, :64], img[:, 64:])  # the right half carries the heatmap
   rc = cli.main(["show-labels", str(mini_dataset), "--scene", "7", "--out", str(png)])
   assert rc == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_labels_size_prints_the_store_size(mini_dataset, tmp_path, capsys):  # noqa: F811
+  from graspjax.data import pipeline as P
+
+  rc = cli.main(["labels", "size", "--dataset", str(mini_dataset), "--camera", "kinect"])
+  assert rc == 0
+  out = capsys.readouterr().out.strip().splitlines()
+  assert len(out) == 1
+  size = json.loads(out[0])
+  config = P.PipelineConfig(dataset=str(mini_dataset), camera="kinect", split="train")
+  assert size == json.loads(json.dumps(P.table_store_bytes(config)))
+  assert size["scenes"] == 2 and size["split"] == "train" and size["layout"] == "full"
+  assert size["bytes_per_row"] == {"compact": 19, "full": 53}
+  rc = cli.main(["labels", "size", "--dataset", str(mini_dataset), "--camera", "kinect",
+                 "--split", "train", "--tables", str(tmp_path / "none")])
+  err = capsys.readouterr().err
+  assert rc == 2 and "does not exist" in err and "labels build" in err

@@ -4,6 +4,7 @@ loop oracle run on every grasp of the scene (all depths), here and via graspnetA
 import dataclasses
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 from test_labels_loop import loop_avh
@@ -282,3 +283,64 @@ def test_orientation_set_fast_path_equals_per_row_path_twin_and_loop_oracle():
     L.pad_table(table, n, num_orientations=table.num_orientations - 1)
   with pytest.raises(ValueError, match="no orientation set"):
     L.pad_table(plain, n, num_orientations=8)
+
+
+def test_rasteriser_table_keeps_what_the_rasteriser_reads_and_gives_the_same_avh():
+  """A rasteriser table (point, friction, mask, uint16 orientation index and the set) gives
+  the full table's AVH bit for bit, on the jit kernel and the numpy twin; what it lacks is
+  refused in one clear error."""
+  from test_labels import random_depth
+
+  rng = np.random.default_rng(6)
+  ids, poses, labels, collisions, cams = make_scene(rng)
+  table_config = T.TableConfig(friction_threshold=0.6)
+  arrays = T.build_table_arrays(ids, poses, labels, collisions, table_config)
+  table = T.expand_table(arrays)
+  n = len(table.mask)
+  full = L.pad_table(table, 1 << int(np.ceil(np.log2(n))))
+  compact = full.for_rasteriser()
+  assert compact.is_rasteriser_table and not full.is_rasteriser_table and compact.has_orientations
+  assert all(getattr(compact, f) is None for f in L.RASTERISER_DROPPED_FIELDS)
+  assert compact.orientation.dtype == np.uint16
+  np.testing.assert_array_equal(compact.orientation, full.orientation)
+  assert compact.present_field_names() == ("point", "friction", "mask", *L.ORIENTATION_FIELDS)
+  assert sorted(compact.to_batch()) == sorted("table_" + f for f in compact.present_field_names())
+  row_bytes = sum(getattr(compact, f).nbytes for f in ("point", "friction", "mask", "orientation"))
+  assert L.table_row_bytes(compact.num_orientations, rasteriser=True) == 19
+  assert row_bytes == compact.size * 19
+  full_bytes = sum(getattr(full, f).nbytes for f in (*full.field_names(), "orientation"))
+  assert full_bytes == full.size * L.table_row_bytes(full.num_orientations) == full.size * 57
+  # padding a rasteriser table keeps it one (same as padding first, then dropping)
+  repadded = L.pad_table(table.for_rasteriser(), full.size, full.num_orientations)
+  assert repadded.is_rasteriser_table
+  for f in repadded.present_field_names():
+    np.testing.assert_array_equal(getattr(repadded, f), getattr(compact, f))
+  k_crop = np.asarray(geo.crop_resize_intrinsics(K, (10, 6, 72, 54), (96, 72)), np.float32)
+  depth = random_depth(rng, IMAGE_HW)
+  visible = dataclasses.replace(CONFIG, visibility=True, visibility_tolerance=0.01)
+  graded = dataclasses.replace(CONFIG, value="friction", friction_threshold=0.4, min_approach_z=0.2)
+  on_device = jax.device_put(compact)
+  for config in (visible, graded):
+    d = depth if config.visibility else None
+    for cam, k in ((cams[FRAME], K), (cams[2], k_crop)):
+      ref = np.asarray(L.rasterize_avh(full, cam, k, IMAGE_HW, config, d))
+      assert ref.sum() > 0
+      ours = np.asarray(L.rasterize_avh(on_device, cam, k, IMAGE_HW, config, d))
+      np.testing.assert_array_equal(ours, ref)
+      np.testing.assert_array_equal(L.rasterize_avh_numpy(compact, cam, k, IMAGE_HW, config, d),
+                                    L.rasterize_avh_numpy(full, cam, k, IMAGE_HW, config, d))
+  with pytest.raises(ValueError, match="no orientation set"):
+    full.without_orientations().for_rasteriser()
+  with pytest.raises(ValueError, match="rasteriser table"):
+    compact.without_orientations()
+  stripped = dataclasses.replace(compact, **{f: None for f in L.ORIENTATION_FIELDS})
+  with pytest.raises(ValueError, match="no per-row approach"):
+    L.rasterize_avh(stripped, cams[FRAME], K, IMAGE_HW, CONFIG)
+  with pytest.raises(ValueError, match="no per-row approach"):
+    L.rasterize_avh_numpy(stripped, cams[FRAME], K, IMAGE_HW, CONFIG)
+  with pytest.raises(ValueError, match="all set"):
+    dataclasses.replace(full, width=None).is_rasteriser_table  # noqa: B018
+  with pytest.raises(ValueError, match="table_row_bytes"):
+    L.table_row_bytes(0, rasteriser=True)
+  assert L.orientation_index_dtype(1 << 16) == np.uint16
+  assert L.orientation_index_dtype((1 << 16) + 1) == np.int32

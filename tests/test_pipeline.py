@@ -1,6 +1,7 @@
 """grain input pipeline: batch contract, exact labels under crops, seeds, state, sharding."""
 
 import dataclasses
+import logging
 
 import cv2
 import jax
@@ -134,6 +135,51 @@ def test_store_labels_equal_device_labels(mini_dataset):
                                 np.asarray(L.avh_from_batch(dev, LABELS)))
   with pytest.raises(ValueError, match="orientation_set"):
     P.resolve_max_orientations(dataclasses.replace(cfg, orientation_set="yes"), [0], 8)
+
+
+def test_compact_store_gives_the_full_tables_avh_and_the_size_it_says(mini_dataset, caplog):
+  """With orientation sets the store keeps only what the rasteriser reads (19 B per row): the
+  AVH of a batch is the full tables' bit for bit, and its bytes are table_store_bytes'."""
+  cfg = config_for(mini_dataset, labels="store", orientation_set="on")
+  batch = next(P.make_train_iterator(cfg, LABELS, mesh=None))
+  with caplog.at_level(logging.INFO, logger=P.__name__):
+    store, slots = P.load_table_store(cfg)
+  logged = [r.getMessage() for r in caplog.records if r.name == P.__name__]
+  assert len(logged) == 1 and "compact layout, 19 B per row" in logged[0], logged
+  assert store.is_rasteriser_table and store.has_orientations and store.approach is None
+  assert store.orientation.dtype == np.uint16
+  m, u = store.size, store.num_orientations
+  root = mini_dataset / "grasp_tables"
+  loaded = [T.load_table(T.table_path(root, s, "kinect"), m, num_orientations=u)
+            for s in sorted(slots)]
+  full = L.GraspTable(**{n: np.stack([getattr(t, n) for t in loaded])
+                         for n in loaded[0].present_field_names()})
+  assert not full.is_rasteriser_table
+  graded = dataclasses.replace(LABELS, value="friction")
+  fn = jax.jit(lambda b, t, c: L.avh_from_batch(b, c, tables=t), static_argnums=2)
+  for config in (LABELS, graded):
+    ours = np.asarray(fn(batch, store, config))
+    assert ours.sum() > 0
+    np.testing.assert_array_equal(ours, np.asarray(fn(batch, jax.device_put(full), config)))
+  size = P.table_store_bytes(cfg)
+  nbytes = sum(a.nbytes for a in jax.tree.leaves(store))
+  assert size["layout"] == "compact" and size["store_bytes_per_device"] == nbytes
+  assert size["bytes_per_device"]["compact"] == nbytes == 2 * (m * 19 + u * 24)
+  assert size["bytes_per_device"]["full"] == sum(a.nbytes for a in jax.tree.leaves(full))
+  assert size["bytes_per_row"] == {"compact": 19, "full": 57}
+  assert (size["scenes"], size["max_grasps"], size["orientations"]) == (2, m, u)
+  rows = sorted(int(t.mask.sum()) for t in loaded)
+  assert size["rows_per_scene"] == {"min": rows[0], "median": np.median(rows), "max": rows[1]}
+  # tiny tables under 'auto' ship no sets: the store is the full tables, as before
+  auto = dataclasses.replace(cfg, orientation_set="auto")
+  plain, _ = P.load_table_store(auto)
+  size = P.table_store_bytes(auto)
+  assert not plain.has_orientations and not plain.is_rasteriser_table
+  assert size["layout"] == "full" and size["orientations"] == 0
+  assert size["bytes_per_row"]["full"] == 53
+  assert size["store_bytes_per_device"] == sum(a.nbytes for a in jax.tree.leaves(plain))
+  assert size["compact_orientations"] == u
+  assert size["bytes_per_device"]["compact"] == 2 * (m * 19 + u * 24)
 
 
 def test_iterator_state_resumes_exactly(mini_dataset):

@@ -24,8 +24,26 @@ exactly; the device-augmentation records carry the PNG path's K, depth and pose 
 at the end the device augmentation of those records (on this CPU) is within 2 grey levels
 of the PNG path's image, and the 640x360 store's RGB is the decoded PNG resized.
 
+Then the device-augmentation overhead (``step``; skip with ``--step-batch 0``): the paper
+config's train step (``train_graspnet.py``: ResNet-50 + DUC, 60 x 6 classes, 384x288, Adam;
+float32 on a CPU) jitted twice, once fed the ``store`` path's records as they come
+(640x360 uint8 RGB with their crop boxes and jitter factors: the crop, resize and jitter
+run inside the step) and once fed the same images already augmented (precomputed 384x288
+batches: the step without augmentation). Both arms take the same random-source targets
+(``avh`` in the batch, so no label rasterisation in either: the augmentation's share of a
+step that also rasterises labels is smaller). The arms run interleaved, ``--step-steps``
+steps each per round, each arm first in turn (so a position in the round favours none);
+rates are images per CPU second of the process (all XLA threads),
+medians over rounds; wall rates beside them. A third arm, ``pipeline_fed``, runs the store
+reader for each batch and then the augmenting step, one after the other in this one process
+(on an accelerator the reader runs in workers beside the step instead). Check: from equal
+initial states, the first step's loss of the two step arms agrees to 1e-5. Beside the arms,
+the augmentation alone (the jitted crop + resize + jitter of the batch, 10 calls per arm-step)
+in CPU ms and as a share of the precomputed step: the direct figure, less noisy than the ratio
+of two step rates on a loaded machine.
+
 Usage: ``.venv/bin/python experiments/benchmarks/pipeline.py [--frames 16] [--rounds 3]
-[--out FILE.json]``.
+[--step-batch 4] [--step-steps 2] [--out FILE.json]``.
 """
 
 from __future__ import annotations
@@ -117,12 +135,114 @@ def run_path(load, frames: int, seed: int):
   return records, time.process_time() - t_cpu, time.perf_counter() - t_wall
 
 
+def _block(tree):
+  import jax
+
+  return jax.tree.map(lambda a: a.block_until_ready(), tree)
+
+
+def bench_step(records, load, batch: int, steps: int, rounds: int) -> dict:
+  """The train step fed augmenting records against precomputed batches (module docstring).
+
+  ``records``: one stacked batch of the ``store`` path (rgb at the store's size, crop,
+  jitter, K, depth, camera pose); ``load``: that path's loader, for ``pipeline_fed``."""
+  import jax
+
+  from graspjax import config as config_lib
+  from graspjax.avn import trainer as train
+
+  cfg = config_lib.load_config(
+    ROOT / "experiments/configs/train_graspnet.py",
+    ["source=random", "progress=false", f"data.batch_size={batch}", "init_from=", "mesh_shape=[1]",
+     "model.dtype=float32" if jax.default_backend() == "cpu" else "model.dtype=bfloat16"])
+  mesh = train.make_mesh(cfg)
+  targets = next(train.random_iterator(cfg, mesh))  # the random source: avh, valid, shapes
+  rows = {k: np.asarray(v)[:batch] for k, v in records.items()}
+  common = {"depth": rows["depth"], "K": rows["K"], "camera_pose": rows["camera_pose"],
+            "avh": np.asarray(targets["avh"]), "valid": np.ones((batch,), bool)}
+  augmenting = {**common, "rgb": rows["rgb"], "crop": rows["crop"], "jitter": rows["jitter"]}
+  pre_rgb = np.asarray(augment.augment_images(rows["rgb"], rows["crop"], rows["jitter"], NET_WH))
+  precomputed = {**common, "rgb": pre_rgb}
+  sharding = train.batch_sharding(mesh)
+  feeds = {"device_augment": jax.device_put(augmenting, sharding),
+           "precomputed": jax.device_put(precomputed, sharding)}
+  rng = jax.random.key(0)
+  arms, compile_s, first_loss = {}, {}, {}
+  for name, fed in feeds.items():
+    state, shardings = train.create_state(cfg, mesh)
+    step = train.make_train_step(cfg, shardings)
+    t = time.perf_counter()
+    compiled = step.lower(state, fed, rng).compile()
+    compile_s[name] = round(time.perf_counter() - t, 1)
+    state, metrics = compiled(state, fed, rng)
+    first_loss[name] = float(metrics["loss"])
+    arms[name] = [compiled, state]
+  loss_diff = abs(first_loss["device_augment"] - first_loss["precomputed"])
+  assert loss_diff <= 1e-5 * max(1.0, abs(first_loss["precomputed"])), first_loss
+
+  def pipeline_batch(seed):
+    out = [load.random_map({"scene": 0, "frame": f, "valid": True},
+                           np.random.default_rng(seed + f)) for f in range(batch)]
+    stacked = {k: np.stack([r[k] for r in out]) for k in ("rgb", "crop", "jitter", "K", "depth",
+                                                         "camera_pose")}
+    return jax.device_put({**stacked, "avh": common["avh"], "valid": common["valid"]}, sharding)
+
+  aug_args = [jax.device_put(rows[k]) for k in ("rgb", "crop", "jitter")]
+  _block(augment.augment_images(*aug_args, NET_WH))  # compiled before the rounds
+  cpu = {k: [] for k in (*feeds, "pipeline_fed")}
+  aug_cpu = []
+  wall = {k: [] for k in cpu}
+  order = list(cpu)
+  for r in range(rounds):
+    for name in order[r % len(order):] + order[:r % len(order)]:  # each arm first in turn
+      arm = arms["device_augment" if name == "pipeline_fed" else name]
+      t_cpu, t_wall = time.process_time(), time.perf_counter()
+      for i in range(steps):
+        fed = pipeline_batch(1000 * r + 100 * i) if name == "pipeline_fed" else feeds[name]
+        arm[1], metrics = arm[0](arm[1], fed, rng)
+        _block(metrics)
+      cpu[name].append(batch * steps / (time.process_time() - t_cpu))
+      wall[name].append(batch * steps / (time.perf_counter() - t_wall))
+    t_cpu = time.process_time()
+    for _ in range(10 * steps):
+      _block(augment.augment_images(*aug_args, NET_WH))
+    aug_cpu.append((time.process_time() - t_cpu) / (10 * steps))
+  med = {k: statistics.median(v) for k, v in cpu.items()}
+  overhead = med["precomputed"] / med["device_augment"] - 1
+  step_cpu_s = batch / med["precomputed"]
+  return {
+    "network": {"config": "experiments/configs/train_graspnet.py", "encoder": cfg.model.encoder,
+                "image_wh": list(NET_WH), "classes": cfg.model.num_classes,
+                "dtype": cfg.model.dtype, "batch": batch},
+    "store_record_wh": [int(rows["rgb"].shape[2]), int(rows["rgb"].shape[1])],
+    "img_s_per_core": {k: round(v, 3) for k, v in med.items()},
+    "img_s_wall": {k: round(statistics.median(v), 3) for k, v in wall.items()},
+    "rounds_img_s_per_core": {k: [round(x, 3) for x in v] for k, v in cpu.items()},
+    "device_augment_overhead": round(overhead, 4),
+    "augment_alone_cpu_ms": round(1e3 * statistics.median(aug_cpu), 2),
+    "augment_alone_share_of_step": round(statistics.median(aug_cpu) / step_cpu_s, 5),
+    "pipeline_fed_overhead": round(med["precomputed"] / med["pipeline_fed"] - 1, 4),
+    "compile_s": compile_s,
+    "first_loss": first_loss,
+    "steps_per_round": steps,
+    "rounds": rounds,
+    "goal": {"device_augment_overhead <= 0.10": overhead <= 0.10,
+             "augment_alone_share_of_step <= 0.10":
+               statistics.median(aug_cpu) / step_cpu_s <= 0.10},
+  }
+
+
 def main() -> None:
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   ap.add_argument("--frames", type=int, default=16, help="frames written and timed per round")
   ap.add_argument("--rounds", type=int, default=3)
+  ap.add_argument("--step-batch", type=int, default=4,
+                  help="batch of the train-step section (0 skips it; at most 16)")
+  ap.add_argument("--step-steps", type=int, default=2, help="train steps per arm per round")
   ap.add_argument("--out", default="")
   args = ap.parse_args()
+  if not 0 <= args.step_batch <= min(BATCH, args.frames):
+    ap.error(f"--step-batch: expected 0..{min(BATCH, args.frames)}, got {args.step_batch}")
   cv2.setNumThreads(1)
   load_before = os.getloadavg()
   with tempfile.TemporaryDirectory() as tmp:
@@ -173,6 +293,9 @@ def main() -> None:
       name: S.read_settings(Path(tmp) / name)["shards"][0]["bytes"] / args.frames
       for name in ("full", "small")
     }
+    step = ("skipped (--step-batch 0)" if not args.step_batch else
+            bench_step(last["store"][0], paths["store"], args.step_batch, args.step_steps,
+                       args.rounds))
   med = {k: statistics.median(v) for k, v in rates.items()}
   result = {
     "png_img_s_per_core": round(med["png"], 1),
@@ -206,6 +329,7 @@ def main() -> None:
       "record_bytes_small": round(record_bytes["small"]),
       "store_build_s_per_frame": round(build_s, 4),
     },
+    "step": step,
     "frames": args.frames,
     "rounds": args.rounds,
     "load_average": {

@@ -460,10 +460,17 @@ def _row_groups(e: Entry, axis: str) -> dict[tuple, list[dict]]:
   return groups
 
 
-PERFORMANCE = (  # (file, what, [(label, dotted key)])
+PERFORMANCE = (  # (file, what, [(label, dotted key[, format])])
   ("pipeline_cpu.json", "input pipeline, images/s per core at the paper's sizes",
    [("PNG path", "png_img_s_per_core"), ("frame store", "store_img_s_per_core"),
     ("store / PNG", "store_over_png")]),
+  ("pipeline_cpu.json", "augmentation in the paper's train step (ResNet-50, 384x288)",
+   [("crop + resize + jitter, CPU ms per step", "step.augment_alone_cpu_ms"),
+    ("share of the step", "step.augment_alone_share_of_step", "{:.2%}"),
+    ("step rate, precomputed / augmenting - 1", "step.device_augment_overhead", "{:+.1%}")]),
+  ("dump_fused_cpu.json", "graspjax dump, frames/s (small AVN, 320x180 frames)",
+   [("fused AVN + detector", "frames_per_s.B_fused_avn_detector"),
+    ("whole dump", "frames_per_s.C_graspjax_dump")]),
   ("fas_compare_cpu.json", "FAS at 640x360, ms per image (200 candidates)",
    [("graspjax jit", "sizes.640x360.ms_per_image.A_graspjax_jit"),
     ("numpy, same algorithm", "sizes.640x360.ms_per_image.B_numpy_same_algorithm"),
@@ -490,17 +497,21 @@ def section_performance(b: Book, bench_dir: Path = BENCHMARKS) -> None:
       rows.append([what, "pending", fname])
       continue
     data = json.loads(path.read_text())
-    values = ", ".join(f"{label} {_dig(data, key)}" for label, key in keys)
+    values = ", ".join(f"{k[0]} {_dig(data, *k[1:])}" for k in keys)
     rows.append([what, values, fname])
   b.table(["what", "measured", "file"], rows)
 
 
-def _dig(data: dict, dotted: str) -> str:
+def _dig(data: dict, dotted: str, fmt: str = "") -> str:
+  """The value at ``dotted`` (keys joined by dots) of a benchmark's JSON, formatted with
+  ``fmt`` when given, else with one decimal (floats) or thousands separators; '?' when absent."""
   node = data
   for part in dotted.split("."):
     if not isinstance(node, dict) or part not in node:
       return "?"
     node = node[part]
+  if fmt and isinstance(node, (int, float)):
+    return fmt.format(node)
   return f"{node:,.1f}" if isinstance(node, float) else f"{node:,}" if isinstance(node, int) else str(node)
 
 

@@ -98,6 +98,41 @@ class LabelConfig:
 
 ORIENTATION_FIELDS = ("orientation", "orientation_approach", "orientation_closing")
 
+RASTERISER_DROPPED_FIELDS = ("approach", "closing", "width", "depth", "object_index")
+"""The per-row fields a rasteriser table (:meth:`GraspTable.for_rasteriser`) leaves out: with
+an orientation set the rasteriser reads only ``point``, ``friction``, ``mask`` and the set."""
+
+ROW_FIELD_BYTES = {"point": 12, "approach": 12, "closing": 12, "friction": 4, "width": 4,
+                   "depth": 4, "object_index": 4, "mask": 1, "orientation": 4}
+"""Bytes per row of each per-row field of a full table (``orientation`` int32)."""
+
+ORIENTATION_ENTRY_BYTES = 24
+"""Bytes per entry of an orientation set (``orientation_approach`` + ``orientation_closing``,
+2 x 3 float32)."""
+
+
+def orientation_index_dtype(num_orientations: int) -> np.dtype:
+  """The dtype of a rasteriser table's ``orientation`` column for a set of ``U`` entries:
+  uint16 when every index fits (``U <= 65536``, e.g. GraspNet's bound of 10 objects x 300
+  views x 12 angles = 36,000), else int32."""
+  return np.dtype(np.uint16) if num_orientations <= 1 << 16 else np.dtype(np.int32)
+
+
+def table_row_bytes(num_orientations: int, rasteriser: bool = False) -> int:
+  """Bytes per row of a table with an orientation set of ``num_orientations`` entries (0:
+  none): the full layout (53 B, 57 B with a set) or, with ``rasteriser``, the layout of
+  :meth:`GraspTable.for_rasteriser` (point, friction, mask and the orientation index: 19 B
+  with a uint16 index). A rasteriser table needs a set."""
+  if rasteriser:
+    if num_orientations < 1:
+      raise ValueError("table_row_bytes: a rasteriser table needs an orientation set, got "
+                       f"num_orientations={num_orientations}")
+    kept = [n for n in ROW_FIELD_BYTES if n not in RASTERISER_DROPPED_FIELDS and n != "orientation"]
+    index = orientation_index_dtype(num_orientations).itemsize
+    return sum(ROW_FIELD_BYTES[n] for n in kept) + index
+  names = [n for n in ROW_FIELD_BYTES if n != "orientation" or num_orientations > 0]
+  return sum(ROW_FIELD_BYTES[n] for n in names)
+
 
 @functools.partial(
   jax.tree_util.register_dataclass,
@@ -119,6 +154,13 @@ class GraspTable:
     object_index: int32 ``(..., M)`` index of the object in the scene's object list.
     mask: bool ``(..., M)`` True for real rows, False for padding.
 
+  A rasteriser table (:meth:`for_rasteriser`; the device table store of
+  ``graspjax.data.pipeline.load_table_store``) has an orientation set and None for
+  ``approach``, ``closing``, ``width``, ``depth`` and ``object_index``
+  (:data:`RASTERISER_DROPPED_FIELDS`): the rasteriser reads only ``point``, ``friction``,
+  ``mask`` and the set, and its ``orientation`` column may be uint16
+  (:func:`orientation_index_dtype`).
+
   Optional orientation set (all three or none; ``None`` for tables whose rows are not on
   a shared set of rotations, e.g. random test tables). Tables built from grasp labels
   (``graspjax.data.tables.expand_table``) have one: every row's rotation is one of the
@@ -129,18 +171,19 @@ class GraspTable:
   ``approach`` / ``closing`` are exactly these rows of the set:
 
     orientation: int32 ``(..., M)`` row -> index into the set (``approach[i] ==
-      orientation_approach[orientation[i]]``, same for closing; padding rows: 0).
+      orientation_approach[orientation[i]]``, same for closing; padding rows: 0); uint16
+      in a rasteriser table whose set has at most 65,536 entries.
     orientation_approach: float32 ``(..., U, 3)`` unit approach of each orientation.
     orientation_closing: float32 ``(..., U, 3)`` unit closing axis of each orientation.
   """
 
   point: jax.Array
-  approach: jax.Array
-  closing: jax.Array
+  approach: jax.Array | None
+  closing: jax.Array | None
   friction: jax.Array
-  width: jax.Array
-  depth: jax.Array
-  object_index: jax.Array
+  width: jax.Array | None
+  depth: jax.Array | None
+  object_index: jax.Array | None
   mask: jax.Array
   orientation: jax.Array | None = None
   orientation_approach: jax.Array | None = None
@@ -160,18 +203,32 @@ class GraspTable:
     return all(present)
 
   @property
+  def is_rasteriser_table(self) -> bool:
+    """True for a table made by :meth:`for_rasteriser` (the dropped per-row fields are None)."""
+    dropped = [getattr(self, n) is None for n in RASTERISER_DROPPED_FIELDS]
+    if any(dropped) and not all(dropped):
+      raise ValueError(f"GraspTable: fields {RASTERISER_DROPPED_FIELDS} must be all set (a full "
+                       f"table) or all None (a rasteriser table), got "
+                       f"{dict(zip(RASTERISER_DROPPED_FIELDS, (not d for d in dropped)))}")
+    return all(dropped)
+
+  @property
   def num_orientations(self) -> int:
     """``U``, the size of the orientation set (0 without one)."""
     return self.orientation_approach.shape[-2] if self.has_orientations else 0
 
   @staticmethod
   def field_names() -> tuple[str, ...]:
-    """The per-row fields (leading axis ``M``), always present."""
+    """The per-row fields (leading axis ``M``) of a full table."""
     return ("point", "approach", "closing", "friction", "width", "depth", "object_index", "mask")
 
   def present_field_names(self) -> tuple[str, ...]:
-    """:meth:`field_names` plus the orientation fields when the table has them."""
-    return self.field_names() + (ORIENTATION_FIELDS if self.has_orientations else ())
+    """:meth:`field_names` (less :data:`RASTERISER_DROPPED_FIELDS` in a rasteriser table)
+    plus the orientation fields when the table has them."""
+    names = self.field_names()
+    if self.is_rasteriser_table:
+      names = tuple(n for n in names if n not in RASTERISER_DROPPED_FIELDS)
+    return names + (ORIENTATION_FIELDS if self.has_orientations else ())
 
   def to_batch(self, prefix: str = "table_") -> dict:
     """Fields as a dict ``{prefix + name: array}`` (the input-pipeline batch layout)."""
@@ -192,7 +249,28 @@ class GraspTable:
 
   def without_orientations(self) -> "GraspTable":
     """The same table without its orientation set (the rasteriser's per-row path)."""
+    if self.is_rasteriser_table:
+      raise ValueError("GraspTable.without_orientations: a rasteriser table (for_rasteriser) has "
+                       "no per-row approach / closing, so its orientation set is its only "
+                       "rotations; keep the set or use the full table")
     return dataclasses.replace(self, **{n: None for n in ORIENTATION_FIELDS})
+
+  def for_rasteriser(self) -> GraspTable:
+    """The table with only what the rasteriser reads: ``point``, ``friction``, ``mask`` and
+    the orientation set, the ``orientation`` column as :func:`orientation_index_dtype`
+    (uint16 for sets of at most 65,536 entries), the other fields None. Gives the same AVH
+    bits as the full table; numpy or jax arrays alike.
+
+    Raises: ValueError when the table has no orientation set (the rasteriser's per-row path
+    reads ``approach`` and ``closing``).
+    """
+    if not self.has_orientations:
+      raise ValueError("GraspTable.for_rasteriser: the table has no orientation set (fields "
+                       f"{ORIENTATION_FIELDS} are None), so the rasteriser reads its per-row "
+                       "approach and closing: keep the full table")
+    orientation = self.orientation.astype(orientation_index_dtype(self.num_orientations))
+    return dataclasses.replace(self, orientation=orientation,
+                               **{n: None for n in RASTERISER_DROPPED_FIELDS})
 
 
 def pad_table(table: GraspTable, size: int, num_orientations: int | None = None) -> GraspTable:
@@ -207,7 +285,7 @@ def pad_table(table: GraspTable, size: int, num_orientations: int | None = None)
   n = table.mask.shape[0]
   if n > size:
     raise ValueError(f"pad_table: table has {n} rows, more than the static size {size}")
-  out = {}
+  out = {n: None for n in RASTERISER_DROPPED_FIELDS}  # stay None in a rasteriser table
   for name in table.present_field_names():
     a = np.asarray(getattr(table, name))
     if name in ("orientation_approach", "orientation_closing"):
@@ -261,6 +339,14 @@ def camera_classes(approach: jax.Array, closing: jax.Array, world_to_cam: jax.Ar
   return faces_away, geo.encode_class(view, angle, config.num_angles)
 
 
+def _require_row_rotations(table: GraspTable, where: str) -> None:
+  """Refuse a table without an orientation set whose per-row approach / closing are None."""
+  if table.approach is None or table.closing is None:
+    raise ValueError(f"{where}: the table has no orientation set and no per-row approach / "
+                     "closing (a rasteriser table stripped of its set?): the rasteriser needs one "
+                     "of the two")
+
+
 def grasp_classes_and_cells(
   table: GraspTable,
   camera_pose: jax.Array,
@@ -299,6 +385,7 @@ def grasp_classes_and_cells(
     faces_away = jnp.take(away_u, orientation, axis=0, mode="clip")
     cls = jnp.take(cls_u, orientation, axis=0, mode="clip")
   else:
+    _require_row_rotations(table, "grasp_classes_and_cells")
     faces_away, cls = camera_classes(table.approach, table.closing, world_to_cam, config)
   friction = table.friction.astype(jnp.float32)
 
@@ -454,6 +541,7 @@ def rasterize_avh_numpy(table: GraspTable, camera_pose, K, image_size, config: L
     closing = np.asarray(table.orientation_closing, np.float32) @ rot_t
     orientation = np.asarray(table.orientation, np.int64)[idx]
   else:
+    _require_row_rotations(table, "rasterize_avh_numpy")
     approach = np.asarray(table.approach, np.float32)[idx] @ rot_t
     closing = np.asarray(table.closing, np.float32)[idx] @ rot_t
     orientation = np.arange(idx.shape[0])

@@ -1,4 +1,5 @@
-"""``graspjax labels build``: per-scene grasp tables for on-the-fly AVH labels."""
+"""``graspjax labels build``: per-scene grasp tables for on-the-fly AVH labels; ``graspjax
+labels size``: the device table store's size per device (``data.labels='store'``)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ from graspjax.commands import _common
 
 
 def register(sub) -> None:
-  p = sub.add_parser("labels", help="ground-truth label tools (build per-scene grasp tables)")
+  p = sub.add_parser("labels", help="ground-truth label tools (build per-scene grasp tables, "
+                     "size the device table store)")
   lsub = p.add_subparsers(dest="labels_command", metavar="ACTION")
   b = lsub.add_parser(
     "build", help="build the compact per-scene grasp tables of a dataset",
@@ -25,6 +27,18 @@ def register(sub) -> None:
   b.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                  help="override a TableConfig field, e.g. --set friction_threshold=0.8")
   b.set_defaults(func=run_build)
+  z = lsub.add_parser(
+    "size", help="the device table store's size per device (data.labels='store')",
+    description="From the grasp tables' small fields (no table is expanded): the scenes of the "
+    "split, rows per scene (min / median / max), the padded rows M and orientation-set size U, "
+    "bytes per row and the bytes per device of the compact store (point, friction, mask and the "
+    "orientation index) and of the full tables, as one JSON object.")
+  z.add_argument("--dataset", required=True, help="GraspNet-1Billion-layout root")
+  z.add_argument("--camera", required=True, choices=("kinect", "realsense"))
+  z.add_argument("--split", default="train",
+                 help="split name (train, trainval, test, ...; default train)")
+  z.add_argument("--tables", default=None, help="the grasp tables (default DATASET/grasp_tables)")
+  z.set_defaults(func=run_size)
   p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
 
@@ -62,4 +76,15 @@ def run_build(args) -> int:
                         mean_bytes_per_scene=per_scene, mean_bytes_per_frame=per_frame,
                         dense_bytes_per_image=reports[0]["dense_bytes_per_image"],
                         ratio_to_dense=per_frame / reports[0]["dense_bytes_per_image"])))
+  return 0
+
+
+def run_size(args) -> int:
+  import json
+
+  from graspjax.data import pipeline
+
+  config = pipeline.PipelineConfig(dataset=args.dataset, camera=args.camera, split=args.split,
+                                   tables=args.tables or "")
+  print(json.dumps(pipeline.table_store_bytes(config)))
   return 0

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import logging
 import math
 import os
 from pathlib import Path
@@ -70,10 +71,14 @@ import numpy as np
 from jax.sharding import AxisType, NamedSharding, PartitionSpec
 
 from graspjax import outputs
+from graspjax.io import NPY_READS
+from graspjax.avn import labels as labels_lib
 from graspjax.avn.labels import GraspTable, LabelConfig, rasterize_avh_numpy
 from graspjax.data import augment, tables
 from graspjax.data import store as frame_store
 from graspjax.data.graspnet import GraspNetDataset
+
+_LOG = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -462,7 +467,7 @@ def _table_stats(config: PipelineConfig, scenes) -> list[TableStats]:
     if not path.is_file():
       raise FileNotFoundError(f"grasp table {path} does not exist: run `graspjax labels build "
                               f"--dataset {config.dataset} --camera {config.camera}`")
-    with np.load(path) as f:
+    with NPY_READS, np.load(path) as f:
       small = {k: f[k] for k in ("point_index", "object_ids", "angle_values", "friction")}
       threshold = float(f["friction_threshold"]) if "friction_threshold" in f.files else np.inf
     mu = np.unique(small["friction"].astype(np.float32))
@@ -627,14 +632,25 @@ def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None
   ``(S, M, ...)`` (scenes in sorted order, ``M`` = :func:`resolve_max_grasps`; with
   ``(S, U, 3)`` orientation sets when :func:`resolve_max_orientations` gives ``U > 0``),
   replicated over ``mesh`` (or on the default device when None), and ``{scene: slot}``,
-  the ``table_index`` the pipeline writes. Memory: S x (M x 57 + U x 24) bytes per device
-  (53 B per row without orientation sets).
+  the ``table_index`` the pipeline writes. With orientation sets the store is a rasteriser
+  table (:meth:`GraspTable.for_rasteriser`: point, friction, mask and a uint16 orientation
+  index, 19 B per row; the same AVH bits as the full tables), so it holds
+  ``S x (M x 19 + U x 24)`` bytes per device; without them the full tables,
+  ``S x M x 53`` bytes. :func:`table_store_bytes` gives the figures without loading the
+  tables; this function logs them in one line.
   """
-  scenes, _ = _scenes_and_frames(config, split or config.split)
+  split = split or config.split
+  scenes, _ = _scenes_and_frames(config, split)
   scenes = sorted(scenes)
   stats = _table_stats(config, scenes)
   size = resolve_max_grasps(config, scenes, stats)
   num_orientations = resolve_max_orientations(config, scenes, size, stats)
+  report = _store_size(config, split, scenes, stats, size, num_orientations)
+  _LOG.info("table store of split %r (%s): %d scenes x %d rows, %d orientations, %s layout, %d B "
+            "per row: %.1f MB per device (compact %.1f MB, full %.1f MB)", split, config.camera,
+            report["scenes"], size, num_orientations, report["layout"],
+            report["bytes_per_row"][report["layout"]], report["store_bytes_per_device"] / 1e6,
+            report["bytes_per_device"]["compact"] / 1e6, report["bytes_per_device"]["full"] / 1e6)
   root = config.tables or str(Path(config.dataset) / "grasp_tables")
   with _cpu_context():
     loaded = [tables.load_table(tables.table_path(root, s, config.camera), size,
@@ -642,11 +658,71 @@ def load_table_store(config: PipelineConfig, split: str | None = None, mesh=None
                                 orientations=num_orientations > 0) for s in scenes]
   host = GraspTable(**{n: np.stack([np.asarray(getattr(t, n)) for t in loaded])
                        for n in loaded[0].present_field_names()})
+  if host.has_orientations:  # only what the rasteriser reads
+    host = host.for_rasteriser()
   if mesh is None:
     store = jax.device_put(host)
   else:
     store = jax.device_put(host, NamedSharding(mesh, PartitionSpec()))
   return store, {int(s): i for i, s in enumerate(scenes)}
+
+
+def _store_size(config: PipelineConfig, split: str, scenes, stats: list[TableStats],
+                max_grasps: int, num_orientations: int) -> dict:
+  """:func:`table_store_bytes` of tables already read (``stats``), ``M`` and ``U`` resolved."""
+  rows = np.asarray([t.rows for t in stats], np.int64)
+  median = float(np.median(rows)) if rows.size else 0.0
+  s, m, u = len(stats), int(max_grasps), int(num_orientations)
+  # the compact layout needs orientation sets: without them, at the size 'on' would give
+  on = dataclasses.replace(config, orientation_set="on")
+  u_compact = u or resolve_max_orientations(on, scenes, m, stats)
+  entry = labels_lib.ORIENTATION_ENTRY_BYTES
+  full_row = labels_lib.table_row_bytes(u)
+  compact_row = labels_lib.table_row_bytes(u_compact, rasteriser=True)
+  full, compact = s * (m * full_row + u * entry), s * (m * compact_row + u_compact * entry)
+  return {
+    "split": split, "camera": config.camera,
+    "tables": config.tables or str(Path(config.dataset) / "grasp_tables"),
+    "scenes": s,
+    "rows_per_scene": {"min": int(rows.min()) if rows.size else 0,
+                       "median": int(median) if median.is_integer() else median,
+                       "max": int(rows.max()) if rows.size else 0},
+    "max_grasps": m, "orientations": u,
+    "orientation_set": config.orientation_set,
+    "compact_orientations": u_compact,
+    "orientation_index": labels_lib.orientation_index_dtype(u_compact).name,
+    "bytes_per_row": {"compact": compact_row, "full": full_row},
+    "bytes_per_device": {"compact": compact, "full": full},
+    "layout": "compact" if u > 0 else "full",
+    "store_bytes_per_device": compact if u > 0 else full,
+  }
+
+
+def table_store_bytes(config: PipelineConfig, split: str | None = None) -> dict:
+  """The size of the device table store :func:`load_table_store` would hold, per device,
+  from the tables' small fields only (no table is expanded).
+
+  Returns a JSON-able dict: ``split``, ``camera``, ``tables`` (the folder), ``scenes``
+  (``S``), ``rows_per_scene`` (``min`` / ``median`` / ``max`` grasps of a scene's table),
+  ``max_grasps`` (``M``, the padded rows per scene), ``orientations`` (``U``, the padded
+  orientation-set size :func:`resolve_max_orientations` gives for ``orientation_set``; 0:
+  no sets), ``bytes_per_row`` and ``bytes_per_device`` of the ``full`` layout (the tables
+  as they are, ``S x (M x 57 + U x 24)``, ``S x M x 53`` without sets) and of the
+  ``compact`` one (:meth:`graspjax.avn.labels.GraspTable.for_rasteriser`,
+  ``S x (M x 19 + U' x 24)`` with a uint16 ``orientation_index``), whose set size
+  ``compact_orientations`` ``U'`` is ``U``, or, when the config ships no sets, the size
+  ``orientation_set='on'`` would give; ``layout``, the one the store holds (``compact``
+  when ``U > 0``), and its ``store_bytes_per_device``.
+
+  Raises: FileNotFoundError naming a missing table (``graspjax labels build`` makes them).
+  """
+  split = split or config.split
+  scenes, _ = _scenes_and_frames(config, split)
+  scenes = sorted(scenes)
+  stats = _table_stats(config, scenes)
+  size = resolve_max_grasps(config, scenes, stats)
+  return _store_size(config, split, scenes, stats, size,
+                     resolve_max_orientations(config, scenes, size, stats))
 
 
 def make_mesh(num_devices: int | None = None):
