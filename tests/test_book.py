@@ -82,10 +82,11 @@ def test_the_canonical_entries_name_studies_that_exist():
 # ------------------------------------------------------------------------ the book
 
 
-def _trial(labels: dict, base: float, rng, scenes=(100, 101, 102), frames=(0, 16, 32, 48)) -> dict:
+def _trial(labels: dict, base: float, rng, scenes=(100, 101, 102), frames=(0, 16, 32, 48),
+           splits=("seen", "similar", "novel")) -> dict:
   """A sweep trial record with per-image tables: AP around ``base`` on every split."""
   images, metrics = {}, {}
-  for i, split in enumerate(("seen", "similar", "novel")):
+  for i, split in enumerate(splits):
     ap = np.clip(base - 3 * i + rng.normal(0, 2, (len(scenes), len(frames))), 0, 100)
     table = {"scenes": [s + 30 * i for s in scenes], "frames": list(frames)}
     for m in ("AP", "AP0.8", "AP0.4"):
@@ -213,3 +214,44 @@ def test_the_robot_entry_runs_the_main_tables_trained_detectors(tmp_path, monkey
   keys_by_seed = {str(ckpts["AVN(RGB)+FAS", s]) for s in (0, 1, 2)}
   assert len(keys_by_seed) == 3 and all(k.startswith(str(stages / "train-")) for k in keys_by_seed)
   assert robot.main(["--stages", str(stages), "--workdir", str(tmp_path / "robot")]) == 1  # no models
+
+
+def _publish(root, name: str, trials: list[dict]) -> None:
+  folder = root / "results" / name
+  folder.mkdir(parents=True)
+  (folder / "results.json").write_text(json.dumps({"study": name, "trials": trials}))
+  (folder / "provenance.json").write_text(json.dumps({"commit": "b" * 40, "command": "c"}))
+
+
+def test_defaults_are_chosen_on_the_validation_rows(tmp_path):
+  """The defaults section reads the studies' val rows: a clear lead switches the default (and
+  says the code still uses the old one), a lead within noise keeps it, a study scored
+  without val says so, and an entry not published is pending."""
+  assert write.default_friction_row() == "0.4" and write.default_fas_grid_row() == "paper"
+  assert write.default_occlusion_row() == "paper grid, no occlusion (default)"
+  rng = np.random.default_rng(1)
+  splits = ("seen", "similar", "novel", "val")
+
+  def friction_trials(lead):
+    return [_trial({"friction": f, "seed": str(seed)}, base, rng, splits=splits)
+            for f, base in (("0.2", 10.0), ("0.4", 12.0), ("0.8", 12.0 + lead)) for seed in range(3)]
+
+  def line(entries):
+    text = write.render(entries, bench_dir=tmp_path / "none")
+    section = text.split("## Defaults chosen on the validation scenes")[1].split("## ")[0]
+    return {row.split(" | ")[0].strip("| "): row for row in section.splitlines()
+            if row.startswith("| ") and not row.startswith("| setting")}
+
+  _publish(tmp_path / "clear", "ablation_friction_small", friction_trials(8.0))
+  _publish(tmp_path / "clear", "ablation_fas_small",  # scored without the val split
+           [_trial({"fas_grid": g, "seed": "0"}, 10.0, rng) for g in ("paper", "coarse")])
+  rows = line(write.load_entries(tmp_path / "clear" / "results"))
+  assert "**switch to 0.8**: it leads the default by +" in rows["friction"]
+  assert "the code still uses 0.4" in rows["friction"]
+  assert "no validation rows" in rows["fas_grid"]
+  assert "| pending |" in rows["fas"]
+  _publish(tmp_path / "noise", "ablation_friction_small", friction_trials(0.3))
+  rows = line(write.load_entries(tmp_path / "noise" / "results"))
+  assert "| keep 0.4: " in rows["friction"], rows["friction"]
+  with pytest.raises(KeyError, match="not among"):
+    write.choose_default({"0.2": []}, "0.4")

@@ -44,6 +44,10 @@ EVAL_SETS = ("--set", "frames=16", "--set", "frame_stride=16")
 """Test images of every canonical table: 16 frames of each test scene, spread over its 256
 camera poses (192 images per split and camera on ``small``)."""
 
+WITH_VAL = ("--set", "splits=['seen','similar','novel','val']")
+"""The studies that choose a default score the validation scenes too (the book's defaults
+section reads them; their test rows are the tables)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Entry:
@@ -97,15 +101,15 @@ ENTRIES: tuple[Entry, ...] = (
   sweep("ablation_views_angles_small", "experiments/configs/study_ablation_views_angles.py:small",
         "views x angles of the AVH"),
   sweep("ablation_friction_small", "experiments/configs/study_ablation_friction.py:small",
-        "the label friction threshold"),
+        "the label friction threshold", *WITH_VAL),
   sweep("ablation_visibility_small", "experiments/configs/study_ablation_visibility.py:small",
         "the label visibility filter"),
   sweep("ablation_encoder_small", "experiments/configs/study_ablation_encoder.py:small",
         "encoder depth"),
   sweep("ablation_fas_small", "experiments/configs/study_ablation_fas.py:small",
-        "the FAS search grid"),
+        "the FAS search grid", *WITH_VAL),
   sweep("occlusion_small", "experiments/configs/study_occlusion.py:small",
-        "occlusion-aware FAS"),
+        "occlusion-aware FAS", *WITH_VAL),
   sweep("batch_small", "experiments/configs/study_batch.py:small",
         "global batch 8 against 32 at equal training images, square-root learning-rate rule"),
   Entry("robot_small", ("python", "-m", "experiments.book.robot", "--stages", "{stages}",

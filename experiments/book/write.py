@@ -20,6 +20,7 @@ contradicted when it lies on the other side, inconclusive when it holds zero.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import json
 from pathlib import Path
@@ -27,7 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from experiments.book import paper, queue
+from experiments.configs import study_ablation_fas, study_occlusion
+from graspjax.avn.labels import LabelConfig
 from graspjax.io import atomic_write_bytes
+from graspjax.search.detector import DetectorConfig
 from graspjax.sweep import results as R
 from graspjax.sweep import stages
 
@@ -446,6 +450,100 @@ def section_beyond(b: Book) -> None:
     b.table(["row", "mean AP", f"difference to {axis}={reference}"], rows)
 
 
+def _set_value(sets, key: str, default):
+  """The value ``key=VALUE`` of a row's overrides gives (a Python literal), or ``default``."""
+  for o in sets:
+    k, _, v = o.partition("=")
+    if k == key:
+      return float("inf") if v == "Infinity" else ast.literal_eval(v)
+  return default
+
+
+def _fas_matches(fas, sets) -> bool:
+  widths = _set_value(sets, "dump.fas.widths", list(fas.widths))
+  deltas = _set_value(sets, "dump.fas.deltas", list(fas.deltas))
+  thickness = _set_value(sets, "dump.fas.occlusion_thickness", fas.occlusion_thickness)
+  return (np.allclose(widths, fas.widths) and np.allclose(deltas, fas.deltas)
+          and thickness == fas.occlusion_thickness)
+
+
+def default_friction_row() -> str:
+  """The friction study's row the code's default is (``LabelConfig.friction_threshold``)."""
+  return f"{LabelConfig().friction_threshold:g}"
+
+
+def default_fas_grid_row() -> str | None:
+  """The FAS-grid study's row whose widths and offsets are the dump's defaults."""
+  fas = DetectorConfig().fas
+  return next((k for k, sets in study_ablation_fas.GRIDS.items() if _fas_matches(fas, sets)), None)
+
+
+def default_occlusion_row() -> str | None:
+  """The occlusion study's row that is the dump's default FAS (grid and thickness)."""
+  fas = DetectorConfig().fas
+  return next((label for label, sets in study_occlusion.VARIANTS if _fas_matches(fas, sets)), None)
+
+
+DEFAULTS = (  # (entry, axis, where the default lives, the row the code's default is)
+  ("ablation_friction_small", "friction", "graspjax.avn.labels.LabelConfig.friction_threshold",
+   default_friction_row),
+  ("ablation_fas_small", "fas_grid", "graspjax.search.fas.FASConfig.widths / deltas",
+   default_fas_grid_row),
+  ("occlusion_small", "fas", "graspjax.search.fas.FASConfig.occlusion_thickness",
+   default_occlusion_row),
+)
+
+
+def choose_default(rows: dict[str, list[dict]], current: str) -> tuple[str, str, Difference | None]:
+  """The rule the defaults follow, on validation records per row value: the row of the
+  highest mean AP replaces ``current`` only when the paired interval of its lead lies above
+  zero. Returns ``(chosen row, reason, the best row's difference to current)``."""
+  if current not in rows:
+    raise KeyError(f"the code's default row {current!r} is not among {sorted(rows)}")
+  means = {k: float(np.mean([r["AP"] for r in recs])) for k, recs in rows.items()}
+  best = max(means, key=means.get)
+  if best == current:
+    return current, "the default has the highest validation AP", None
+  d = difference(rows[best], rows[current])
+  if d is not None and d.lo > 0:
+    return best, f"it leads the default by {d.text()} on the validation scenes", d
+  lead = "an unmeasured lead" if d is None else f"a lead of {d.text()}, an interval that holds 0"
+  return current, f"the best row, {best}, has {lead}", d
+
+
+def section_defaults(b: Book) -> None:
+  b.add("## Defaults chosen on the validation scenes", "",
+        "Three settings of the method were fixed before a validation split existed: the label "
+        "friction threshold, the FAS grid and the occlusion model. Each is chosen here on the "
+        "validation scenes (new scenes of the training objects, never the test scenes): the row "
+        "of the highest validation AP replaces the default only when the paired interval of "
+        "its lead lies above zero; where a study has several cameras, their records pool.", "")
+  rows_out = []
+  for name, axis, where, current_row in DEFAULTS:
+    current = current_row()
+    e = b.entries.get(name)
+    if e is None or current is None:
+      state = "pending" if e is None else "the code's default is no row of the study"
+      rows_out.append([axis, where, current or "-", state, f"`{name}`"])
+      continue
+    by_value: dict[str, list[dict]] = {}
+    for r in e.records:
+      if r["split"] == "val":
+        by_value.setdefault(str(r[axis]), []).append(r)
+    for recs in by_value.values():
+      recs.sort(key=lambda r: (str(r.get("camera", "")), str(r.get("seed", ""))))
+    if current not in by_value:
+      rows_out.append([axis, where, current, "no validation rows (run with split val)", f"`{name}`"])
+      continue
+    chosen, reason, d = choose_default(by_value, current)
+    if d is not None:
+      b.differences += 1
+    state = (f"keep {current}: {reason}" if chosen == current else
+             f"**switch to {chosen}**: {reason}; the code still uses {current}")
+    rows_out.append([axis, where, current, state, f"`{name}`"])
+  b.table(["setting", "where", "code default", "on the validation scenes", "entry"], rows_out)
+
+
 def _row_groups(e: Entry, axis: str) -> dict[tuple, list[dict]]:
   """The entry's mean records grouped by their labels other than the seed."""
   groups: dict[tuple, list[dict]] = {}
@@ -544,6 +642,7 @@ def render(entries: dict[str, Entry] | None = None, bench_dir: Path = BENCHMARKS
   section_noise(b)
   section_robot(b)
   section_beyond(b)
+  section_defaults(b)
   section_performance(b, bench_dir)
   section_method(b)
   return "\n".join(b.lines).rstrip() + "\n"
