@@ -286,8 +286,9 @@ def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dic
     "cpu_s": round((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), 1),
     "machine": machine(),
     "stage_versions": stages.stage_versions(),
-    "note": "wall and CPU seconds of this entry alone; stages it found already done in the "
-            "commit's store (trained by an earlier entry) cost nothing here",
+    "note": "wall and CPU seconds of the run that finished this entry; stages it found "
+            "already done in the commit's store (by an earlier entry, or by an earlier run of "
+            "this one that was stopped) cost nothing here",
   }
   publish(e, workdir, record)
   log(f"[book] {e.name}: done in {record['wall_s']:.0f} s wall, {record['cpu_s']:.0f} CPU-s")

@@ -207,8 +207,8 @@ class Book:
   def source(self, e: Entry) -> None:
     p = e.provenance
     cmd = p.get("command", "")
-    self.add(f"Command: `{cmd}` at commit `{p.get('commit', '?')[:12]}`; "
-             f"{_hours(p.get('cpu_s'))} CPU-hours, {_hours(p.get('wall_s'))} h wall on "
+    self.add(f"Command: `{cmd}` at commit `{p.get('commit', '?')[:12]}`; the run that finished "
+             f"it: {_hours(p.get('cpu_s'))} CPU-hours, {_hours(p.get('wall_s'))} h wall on "
              f"{_machine(p.get('machine', {}))}.", "")
 
   def claim(self, text: str, d: Difference | None, sign: int = 1) -> str:
