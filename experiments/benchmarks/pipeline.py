@@ -78,13 +78,14 @@ BATCH = 16
 TARGET_IMG_S = 3000
 
 
-def write_frames(root: Path, frames: int, seed: int = 0) -> dict:
-  """One GraspNet-layout scene of ``frames`` 1280x720 frames; returns the mean PNG sizes."""
+def write_frames(root: Path, frames: int, seed: int = 0, frame_wh=FRAME_WH) -> dict:
+  """One GraspNet-layout scene (``scene_0000``, kinect) of ``frames`` frames of ``frame_wh``
+  (default 1280x720; K the Kinect's at 1280x720 whatever the size); returns the mean PNG sizes."""
   rng = np.random.default_rng(seed)
   cam = root / "scenes" / "scene_0000" / "kinect"
   (cam / "rgb").mkdir(parents=True)
   (cam / "depth").mkdir()
-  w, h = FRAME_WH
+  w, h = frame_wh
   np.save(cam / "camK.npy", geo.intrinsics_matrix(631.5, 631.2, 638.4, 366.5))
   np.save(cam / "camera_poses.npy", np.tile(np.eye(4, dtype=np.float32), (frames, 1, 1)))
   yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -141,27 +142,38 @@ def _block(tree):
   return jax.tree.map(lambda a: a.block_until_ready(), tree)
 
 
-def bench_step(records, load, batch: int, steps: int, rounds: int) -> dict:
-  """The train step fed augmenting records against precomputed batches (module docstring).
+def step_arms(cfg, records, steps: int, rounds: int, load=None,
+              loss_rtol: float | None = 1e-5) -> dict:
+  """The train step of ``cfg`` fed augmenting records against precomputed batches, timed
+  interleaved (the measurement of :func:`bench_step`, shared with experiments/benchmarks/device.py).
 
-  ``records``: one stacked batch of the ``store`` path (rgb at the store's size, crop,
-  jitter, K, depth, camera pose); ``load``: that path's loader, for ``pipeline_fed``."""
+  Args:
+    cfg: a random-source :class:`graspjax.avn.trainer.TrainConfig`: its batch size, network
+      size (``data.image_wh``) and the ``avh`` targets both arms take.
+    records: one stacked batch of device-augmentation records (``rgb`` at the stored size,
+      ``crop``, ``jitter``, ``K``, ``depth``, ``camera_pose``), at least the batch's rows.
+    steps, rounds: steps per arm per round, rounds.
+    load: the store path's loader, for the ``pipeline_fed`` arm (None: no such arm).
+    loss_rtol: the first losses of the two step arms must agree to this (relative to
+      ``max(1, loss)``), checked before the timing; None records them only.
+
+  Returns the raw figures: ``cpu`` and ``wall`` images/s per arm per round, ``aug_cpu_s``
+  and ``aug_wall_s`` (the augmentation alone, seconds per call, per round), ``compile_s``,
+  ``first_loss``, ``batch``, ``record_wh``.
+  """
   import jax
 
-  from graspjax import config as config_lib
   from graspjax.avn import trainer as train
 
-  cfg = config_lib.load_config(
-    ROOT / "experiments/configs/train_graspnet.py",
-    ["source=random", "progress=false", f"data.batch_size={batch}", "init_from=", "mesh_shape=[1]",
-     "model.dtype=float32" if jax.default_backend() == "cpu" else "model.dtype=bfloat16"])
+  batch = cfg.data.batch_size
+  net_wh = tuple(int(x) for x in cfg.data.image_wh)
   mesh = train.make_mesh(cfg)
   targets = next(train.random_iterator(cfg, mesh))  # the random source: avh, valid, shapes
   rows = {k: np.asarray(v)[:batch] for k, v in records.items()}
   common = {"depth": rows["depth"], "K": rows["K"], "camera_pose": rows["camera_pose"],
             "avh": np.asarray(targets["avh"]), "valid": np.ones((batch,), bool)}
   augmenting = {**common, "rgb": rows["rgb"], "crop": rows["crop"], "jitter": rows["jitter"]}
-  pre_rgb = np.asarray(augment.augment_images(rows["rgb"], rows["crop"], rows["jitter"], NET_WH))
+  pre_rgb = np.asarray(augment.augment_images(rows["rgb"], rows["crop"], rows["jitter"], net_wh))
   precomputed = {**common, "rgb": pre_rgb}
   sharding = train.batch_sharding(mesh)
   feeds = {"device_augment": jax.device_put(augmenting, sharding),
@@ -177,8 +189,9 @@ def bench_step(records, load, batch: int, steps: int, rounds: int) -> dict:
     state, metrics = compiled(state, fed, rng)
     first_loss[name] = float(metrics["loss"])
     arms[name] = [compiled, state]
-  loss_diff = abs(first_loss["device_augment"] - first_loss["precomputed"])
-  assert loss_diff <= 1e-5 * max(1.0, abs(first_loss["precomputed"])), first_loss
+  if loss_rtol is not None:
+    loss_diff = abs(first_loss["device_augment"] - first_loss["precomputed"])
+    assert loss_diff <= loss_rtol * max(1.0, abs(first_loss["precomputed"])), first_loss
 
   def pipeline_batch(seed):
     out = [load.random_map({"scene": 0, "frame": f, "valid": True},
@@ -188,10 +201,11 @@ def bench_step(records, load, batch: int, steps: int, rounds: int) -> dict:
     return jax.device_put({**stacked, "avh": common["avh"], "valid": common["valid"]}, sharding)
 
   aug_args = [jax.device_put(rows[k]) for k in ("rgb", "crop", "jitter")]
-  _block(augment.augment_images(*aug_args, NET_WH))  # compiled before the rounds
-  cpu = {k: [] for k in (*feeds, "pipeline_fed")}
-  aug_cpu = []
-  wall = {k: [] for k in cpu}
+  _block(augment.augment_images(*aug_args, net_wh))  # compiled before the rounds
+  names = (*feeds, "pipeline_fed") if load is not None else tuple(feeds)
+  cpu = {k: [] for k in names}
+  wall = {k: [] for k in names}
+  aug_cpu, aug_wall = [], []
   order = list(cpu)
   for r in range(rounds):
     for name in order[r % len(order):] + order[:r % len(order)]:  # each arm first in turn
@@ -203,10 +217,31 @@ def bench_step(records, load, batch: int, steps: int, rounds: int) -> dict:
         _block(metrics)
       cpu[name].append(batch * steps / (time.process_time() - t_cpu))
       wall[name].append(batch * steps / (time.perf_counter() - t_wall))
-    t_cpu = time.process_time()
+    t_cpu, t_wall = time.process_time(), time.perf_counter()
     for _ in range(10 * steps):
-      _block(augment.augment_images(*aug_args, NET_WH))
+      _block(augment.augment_images(*aug_args, net_wh))
     aug_cpu.append((time.process_time() - t_cpu) / (10 * steps))
+    aug_wall.append((time.perf_counter() - t_wall) / (10 * steps))
+  return {"cpu": cpu, "wall": wall, "aug_cpu_s": aug_cpu, "aug_wall_s": aug_wall,
+          "compile_s": compile_s, "first_loss": first_loss, "batch": batch,
+          "record_wh": [int(rows["rgb"].shape[2]), int(rows["rgb"].shape[1])]}
+
+
+def bench_step(records, load, batch: int, steps: int, rounds: int) -> dict:
+  """The train step fed augmenting records against precomputed batches (module docstring).
+
+  ``records``: one stacked batch of the ``store`` path (rgb at the store's size, crop,
+  jitter, K, depth, camera pose); ``load``: that path's loader, for ``pipeline_fed``."""
+  import jax
+
+  from graspjax import config as config_lib
+
+  cfg = config_lib.load_config(
+    ROOT / "experiments/configs/train_graspnet.py",
+    ["source=random", "progress=false", f"data.batch_size={batch}", "init_from=", "mesh_shape=[1]",
+     "model.dtype=float32" if jax.default_backend() == "cpu" else "model.dtype=bfloat16"])
+  raw = step_arms(cfg, records, steps, rounds, load)
+  cpu, wall, aug_cpu = raw["cpu"], raw["wall"], raw["aug_cpu_s"]
   med = {k: statistics.median(v) for k, v in cpu.items()}
   overhead = med["precomputed"] / med["device_augment"] - 1
   step_cpu_s = batch / med["precomputed"]
@@ -214,7 +249,7 @@ def bench_step(records, load, batch: int, steps: int, rounds: int) -> dict:
     "network": {"config": "experiments/configs/train_graspnet.py", "encoder": cfg.model.encoder,
                 "image_wh": list(NET_WH), "classes": cfg.model.num_classes,
                 "dtype": cfg.model.dtype, "batch": batch},
-    "store_record_wh": [int(rows["rgb"].shape[2]), int(rows["rgb"].shape[1])],
+    "store_record_wh": raw["record_wh"],
     "img_s_per_core": {k: round(v, 3) for k, v in med.items()},
     "img_s_wall": {k: round(statistics.median(v), 3) for k, v in wall.items()},
     "rounds_img_s_per_core": {k: [round(x, 3) for x in v] for k, v in cpu.items()},
@@ -222,8 +257,8 @@ def bench_step(records, load, batch: int, steps: int, rounds: int) -> dict:
     "augment_alone_cpu_ms": round(1e3 * statistics.median(aug_cpu), 2),
     "augment_alone_share_of_step": round(statistics.median(aug_cpu) / step_cpu_s, 5),
     "pipeline_fed_overhead": round(med["precomputed"] / med["pipeline_fed"] - 1, 4),
-    "compile_s": compile_s,
-    "first_loss": first_loss,
+    "compile_s": raw["compile_s"],
+    "first_loss": raw["first_loss"],
     "steps_per_round": steps,
     "rounds": rounds,
     "goal": {"device_augment_overhead <= 0.10": overhead <= 0.10,
