@@ -1,4 +1,4 @@
-"""Every accelerator figure in one run (< 8 minutes on one GPU), written to one JSON file.
+"""The accelerator figures in one budgeted run (450 s by default), written to one JSON file.
 
 Install on a bare accelerator machine (from the repository root; CUDA 12 wheels):
 
