@@ -104,6 +104,28 @@ def test_an_object_outside_the_old_centre_crop_receives_grasps():
 
 
 @pytest.mark.parametrize("mode", ["resize", "crop"])
+def test_network_frame_is_the_crop_resized_and_its_k_the_jax_twins(mode):
+  """The network view's K (numpy on the host, no eager JAX per frame) equals
+  :func:`graspjax.geometry.crop_resize_intrinsics` bit for bit, and its images are
+  cv2's resize of the crop."""
+  import cv2
+
+  rng = np.random.default_rng(7)
+  w, h = 1280, 720
+  rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+  depth = rng.uniform(0.3, 0.9, (h, w)).astype(np.float32)
+  K = geometry.intrinsics_matrix(927.2, 927.2, 651.3, 349.6)
+  rgb_n, depth_n, K_n = frames.network_frame(rgb, depth, K, (384, 288), mode)
+  box = frames.network_crop((h, w), (384, 288), mode)
+  np.testing.assert_array_equal(K_n, np.asarray(geometry.crop_resize_intrinsics(K, box, (384, 288))))
+  assert K_n.dtype == np.float32
+  x0, y0, cw, ch = box
+  np.testing.assert_array_equal(rgb_n, cv2.resize(rgb[y0:y0 + ch, x0:x0 + cw], (384, 288)))
+  np.testing.assert_array_equal(depth_n, cv2.resize(depth[y0:y0 + ch, x0:x0 + cw], (384, 288),
+                                                    interpolation=cv2.INTER_NEAREST))
+
+
+@pytest.mark.parametrize("mode", ["resize", "crop"])
 @pytest.mark.parametrize("stride", [1, 2, 3])
 def test_search_frame_is_the_frames_own_pixels(mode, stride):
   rng = np.random.default_rng(stride)

@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 import scipy.io
 
-from graspjax import geometry
 from graspjax.io import NPY_READS
+from graspjax.data.augment import crop_resize_intrinsics_numpy
 from graspjax.data.pipeline import crop_box
 
 PLAUSIBLE_DEPTH = (0.05, 20.0)  # metres: the median valid depth of a real scene lies here
@@ -237,7 +237,7 @@ def network_frame(rgb, depth, K, image_wh, mode: str = "resize"):
   x0, y0, cw, ch = network_crop(depth.shape, image_wh, mode)
   rgb_n = cv2.resize(rgb[y0:y0 + ch, x0:x0 + cw], (out_w, out_h), interpolation=cv2.INTER_LINEAR)
   depth_n = cv2.resize(depth[y0:y0 + ch, x0:x0 + cw], (out_w, out_h), interpolation=cv2.INTER_NEAREST)
-  K_n = np.asarray(geometry.crop_resize_intrinsics(K, (x0, y0, cw, ch), (out_w, out_h)), np.float32)
+  K_n = crop_resize_intrinsics_numpy(K, (x0, y0, cw, ch), (out_w, out_h))  # no eager JAX per frame
   return np.ascontiguousarray(rgb_n, np.uint8), depth_n.astype(np.float32), K_n
 
 
