@@ -474,11 +474,13 @@ def dump_record(config: DumpConfig, checkpoint: str | Path | None, dataset_root:
   return json.loads(json.dumps(record))
 
 
-RECORD_NOTES = ("selections", "skipped", "dataset_root")
+RECORD_NOTES = ("selections", "skipped", "dataset_root", "store")
 """Entries of ``dump_config.json`` that describe what was dumped rather than how (so a
 resume may differ in them): ``selections``, the ``{"frames", "frame_stride"}`` of every
 run into the folder; ``skipped``, frames left out with ``skip_missing`` (``scene_XXXX/NNNN``
-and the missing files); ``dataset_root``, where the dataset was."""
+and the missing files); ``dataset_root``, where the dataset was; ``store``, the frame store
+the last run read its frames from (:class:`graspjax.data.store.StoreView`: the same frames,
+bit for bit, so a resume may read the PNGs instead)."""
 
 
 def _check_resume(record_path: Path, record: dict) -> None:
@@ -592,7 +594,10 @@ def requested_frames(ds, scene: int, config: DumpConfig) -> list[int]:
 
 def missing_frame_files(ds, scene: int, frame: int) -> list[Path]:
   """The files of a requested frame a dump cannot do without (RGB and depth) that are not
-  on disk."""
+  on disk (none for a frame a dataset view holds otherwise: ``ds.holds(scene, frame)``, as
+  :class:`graspjax.data.store.StoreView` does)."""
+  if hasattr(ds, "holds") and ds.holds(scene, frame):
+    return []
   return [p for p in (ds.frame_path(scene, "rgb", frame), ds.frame_path(scene, "depth", frame))
           if not p.is_file()]
 
@@ -778,6 +783,8 @@ def _add_record_notes(record: dict, old_record: dict, ds, out: Path, config: Dum
   into ``out`` (this one last) and the frames skipped (this run's, and an earlier run's
   that are still not dumped)."""
   record["dataset_root"] = str(Path(ds.root).resolve())
+  if hasattr(ds, "store"):
+    record["store"] = str(Path(ds.store.root).resolve())
   selection = {"frames": config.frames, "frame_stride": config.frame_stride}
   earlier = [x for x in old_record.get("selections", []) if x != selection]
   record["selections"] = earlier + [selection]

@@ -2,7 +2,7 @@
 with one reader thread against several.
 
   python experiments/benchmarks/dump_host.py DATASET [--camera realsense] [--scene 100]
-      [--frames 16] [--readers 1,2] [--reps 3] [--out JSON]
+      [--frames 16] [--readers 1,2] [--reps 3] [--store STORE] [--out JSON]
 
 What ``graspjax dump`` does on the host for each frame before the device sees it is
 :func:`graspjax.inference._load_views`: read the two PNGs, check the frame
@@ -10,20 +10,25 @@ What ``graspjax dump`` does on the host for each frame before the device sees it
 and the candidate cells. No model is needed: the host side is the same for every detector
 source (the network size is the paper's, 384 x 288; ``workspace=all``).
 
-* Per frame, one thread, after a warm-up pass over the frames: ``decode_ms``, decoding the
-  frame's two PNGs alone (``cv2.imread`` of each, as the dataset reader calls it), and
-  ``load_views_ms``, the whole of ``_load_views``, timed back to back on the same frame;
+* Per frame, one thread, after a warm-up pass over the frames: ``load_views_ms``, the whole
+  of ``_load_views``, and ``decode_ms``, the PNG decodes inside that same call (the dataset
+  reader's ``cv2.imread`` of the two files, timed where it is called);
   ``beyond_decode_ms`` is the median over the frames of their difference: the host work a
   faster decoder (or a frame store) would not remove.
 * Readers: frames/s of the dump's reader pool (:func:`graspjax.inference._read_ahead` over
   ``_load_views``, with the dump's read-ahead depth) at each thread count of ``--readers``,
   interleaved over ``--reps`` repetitions (median); the ratio to one thread, and the same
   views from every count (agreement).
+* With ``--store``, the same two figures for the dump reading that frame store
+  (:class:`graspjax.data.store.StoreView`, ``graspjax dump --store``: no PNG to decode), its
+  views checked equal to the PNG path's, interleaved with it.
 
-A GraspNet-sized dataset to run it on (1280 x 720 RealSense frames, the test scenes only):
+A GraspNet-sized dataset to run it on (1280 x 720 RealSense frames, the test scenes only),
+and a store of the frames it times:
 
   graspjax make-dataset --preset test --out DS --cameras realsense \
       --set "image_wh=(1280,720)" --set train_scenes=0
+  graspjax store build --dataset DS --camera realsense --split test_seen --frames 16 --out STORE
 
 Prints JSON; the goal recorded beside it: beyond decoding <= 5 ms per 1280x720 frame, and
 frames/s growing with the readers (>= 0.8 N x one thread's at N threads). Run it on an
@@ -46,9 +51,8 @@ GOAL_SCALING = 0.8
 
 
 def main(argv=None) -> int:
-  import cv2
-
   from graspjax import inference
+  from graspjax.data import graspnet as graspnet_lib
   from graspjax.data.graspnet import GraspNetDataset
 
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -59,6 +63,7 @@ def main(argv=None) -> int:
   ap.add_argument("--readers", default="", help="thread counts, e.g. 1,2 (default: 1 and the host's cores)")
   ap.add_argument("--batch", type=int, default=4, help="the dump's batch (its read-ahead depth)")
   ap.add_argument("--reps", type=int, default=3)
+  ap.add_argument("--store", default="", help="also time the dump reading this frame store")
   ap.add_argument("--out", default="")
   a = ap.parse_args(argv)
   ds = GraspNetDataset(a.dataset, a.camera)
@@ -73,33 +78,62 @@ def main(argv=None) -> int:
   def load(f):
     return inference._load_views(ds, scene, f, config)
 
-  decode, whole, beyond = [], [], []
-  for rep in range(2):  # the first pass warms the page cache and the code paths
-    for f in frame_ids:
-      t0 = time.perf_counter()
-      for kind in ("rgb", "depth"):
-        cv2.imread(str(ds.frame_path(scene, kind, f)), cv2.IMREAD_UNCHANGED)
-      t1 = time.perf_counter()
-      load(f)
-      t2 = time.perf_counter()
-      if rep:
-        decode.append(t1 - t0)
-        whole.append(t2 - t1)
-        beyond.append((t2 - t1) - (t1 - t0))
+  paths = {"png": load}
+  if a.store:
+    from graspjax.data.store import StoreView
+
+    view = StoreView(a.dataset, a.store, a.camera)
+    missing = [f for f in frame_ids if not view.holds(scene, f)]
+    if missing:
+      raise SystemExit(f"--store {a.store}: holds no frame {missing[0]} of scene {scene}")
+    paths["store"] = lambda f: inference._load_views(view, scene, f, config)
+
+  decode, whole, beyond, stored = [], [], [], []
+  inner: list[float] = []  # the PNG decodes inside one _load_views call
+  imread = graspnet_lib._imread
+
+  def timed_imread(path, what):
+    t = time.perf_counter()
+    img = imread(path, what)
+    inner.append(time.perf_counter() - t)
+    return img
+
+  graspnet_lib._imread = timed_imread
+  try:
+    for rep in range(2):  # the first pass warms the page cache and the code paths
+      for f in frame_ids:
+        inner.clear()
+        t0 = time.perf_counter()
+        load(f)
+        t1 = time.perf_counter()
+        if "store" in paths:
+          paths["store"](f)
+        t2 = time.perf_counter()
+        if rep:
+          decode.append(sum(inner))
+          whole.append(t1 - t0)
+          beyond.append((t1 - t0) - sum(inner))
+          stored.append(t2 - t1)
+  finally:
+    graspnet_lib._imread = imread
   ms = {"decode_ms": _median_ms(decode), "load_views_ms": _median_ms(whole),
         "beyond_decode_ms": _median_ms(beyond)}
+  if "store" in paths:
+    ms["store_load_views_ms"] = _median_ms(stored)
 
   reference = [load(f) for f in frame_ids]
-  times: dict[int, list] = {n: [] for n in counts}
-  same = {n: True for n in counts}
+  runs = [(name, n) for name in paths for n in counts]
+  times: dict[tuple, list] = {r: [] for r in runs}
+  same = {r: True for r in runs}
   uptime0 = _uptime()
   for _ in range(a.reps):
-    for n in counts:
+    for name, n in runs:
       t = time.perf_counter()
-      got = list(inference._read_ahead(load, frame_ids, n, 2 * n * a.batch))
-      times[n].append(time.perf_counter() - t)
-      same[n] &= all(_same_views(r, g) for r, g in zip(reference, got))
-  rate = {n: len(frame_ids) / float(np.median(v)) for n, v in times.items()}
+      got = list(inference._read_ahead(paths[name], frame_ids, n, 2 * n * a.batch))
+      times[name, n].append(time.perf_counter() - t)
+      same[name, n] &= all(_same_views(r, g) for r, g in zip(reference, got))
+  rates = {r: len(frame_ids) / float(np.median(v)) for r, v in times.items()}
+  rate = {n: rates["png", n] for n in counts}
   base = rate[min(counts)] / min(counts)  # one thread's rate
   scaling = {str(n): round(rate[n] / base, 2) for n in counts}
   rec = {"benchmark": "dump_host_side", "host": platform.node(), "cpu_count": os.cpu_count(),
@@ -114,7 +148,11 @@ def main(argv=None) -> int:
          "goal_speedup": {str(n): round(GOAL_SCALING * n, 2) for n in counts},
          "readers_within_goal": bool(all(rate[n] / base >= GOAL_SCALING * n for n in counts)),
          "views_equal_every_count": bool(all(same.values())),
-         "runs_s": {str(n): [round(x, 4) for x in v] for n, v in times.items()},
+         **({"store": os.path.basename(os.path.normpath(a.store)), "store_readers_frames_per_s":
+             {str(n): round(rates["store", n], 2) for n in counts},
+             "store_over_png_frames_per_s": {str(n): round(rates["store", n] / rate[n], 2)
+                                            for n in counts}} if "store" in paths else {}),
+         "runs_s": {f"{name}:{n}": [round(x, 4) for x in v] for (name, n), v in times.items()},
          "uptime_at_start": uptime0, "uptime_at_end": _uptime()}
   text = json.dumps(rec, indent=2)
   print(text)

@@ -18,6 +18,9 @@ def register(sub) -> None:
   p.add_argument("--camera", required=True, choices=("kinect", "realsense"))
   _common.add_scene_args(p)
   p.add_argument("--out", required=True, help="dump root")
+  p.add_argument("--store", default="",
+                 help="read the frames' RGB and depth from this frame store (`graspjax store "
+                 "build` without --frame-wh) instead of decoding their PNGs: the same files")
   p.add_argument("--source", default="avn",
                  choices=("avn", "gt", "random", "pointnet_fas", "pointnet", "ggcnn", "chu"),
                  help="avn / gt / random candidates + FAS, pointnet_fas (Fang et al.'s grasps as "
@@ -60,13 +63,13 @@ def register(sub) -> None:
 def run(args) -> int:
   from graspjax import inference
   from graspjax.data.frames import parse_wh
-  from graspjax.data.graspnet import GraspNetDataset
+  from graspjax.data.store import open_frames
 
   _common.check_frame_args(args.frames, args.frame_stride)
   _common.check_positive(args.batch_size, "--batch-size")
   if args.readers < 0:
     raise ValueError(f"--readers: expected >= 0 (0: the host's cores), got {args.readers}")
-  ds = GraspNetDataset(args.dataset, args.camera)
+  ds = open_frames(args.dataset, args.camera, args.store)
   scenes = _common.select_scenes(ds, args.split, args.scenes, args.allow_partial_split)
   model = None
   if inference.trained(args.source) and not args.checkpoint:

@@ -298,6 +298,17 @@ def _load_npy(path: Path, shape_tail: tuple | None = None, ndim: int | None = No
   return arr
 
 
+def _factor_depth(path: Path, value) -> float:
+  """A meta file's ``factor_depth``, checked to be one positive finite number."""
+  try:
+    factor = np.asarray(value, dtype=np.float64).reshape(-1)
+  except (TypeError, ValueError):
+    factor = np.zeros(0)
+  if factor.shape != (1,) or not np.isfinite(factor[0]) or factor[0] <= 0:
+    raise DatasetError(f"{path}: 'factor_depth' is {value!r}, expected one positive number")
+  return float(factor[0])
+
+
 def _imread(path: Path, what: str) -> np.ndarray:
   if not path.is_file():
     raise DatasetError(f"{path}: file does not exist (expected {what})")
@@ -373,12 +384,14 @@ class GraspNetDataset:
     self.grasp_label = functools.lru_cache(maxsize=self.label_cache_size)(self._grasp_label)
     self.grasp_label.__doc__ = self._grasp_label.__doc__
     self._collision_cache = functools.lru_cache(maxsize=2)(self._load_collision_labels)
+    self._camK_cache = functools.lru_cache(maxsize=16)(self._load_camK)
 
   # Picklable (e.g. for grain worker processes): the label cache stays behind.
   def __getstate__(self):
     state = dict(self.__dict__)
     state.pop("grasp_label", None)
     state.pop("_collision_cache", None)
+    state.pop("_camK_cache", None)
     return state
 
   def __setstate__(self, state):
@@ -475,10 +488,19 @@ class GraspNetDataset:
     return img
 
   def depth_factor(self, scene: int, frame: int) -> float:
-    """``meta['factor_depth']`` when the frame's meta file exists, else 1000."""
-    if self.frame_path(scene, "meta", frame).is_file():
-      return float(self.meta(scene, frame)["factor_depth"])
-    return 1000.0
+    """``meta['factor_depth']`` when the frame's meta file exists, else 1000 (only that
+    variable is read: the depth reader needs no more of the file)."""
+    path = self.frame_path(scene, "meta", frame)
+    if not path.is_file():
+      return 1000.0
+    try:
+      raw = scipy.io.loadmat(str(path), variable_names=["factor_depth"])
+    except Exception as e:  # noqa: BLE001
+      raise DatasetError(f"{path}: not a readable .mat file ({e})") from e
+    if "factor_depth" not in raw:
+      raise DatasetError(f"{path}: missing variable 'factor_depth' "
+                         "(expected poses, cls_indexes, intrinsic_matrix, factor_depth)")
+    return _factor_depth(path, raw["factor_depth"])
 
   def depth(self, scene: int, frame: int) -> np.ndarray:
     """Depth in metres, float32 ``(H, W)``; 0 marks invalid pixels."""
@@ -529,14 +551,11 @@ class GraspNetDataset:
     k = np.asarray(out["intrinsic_matrix"], dtype=np.float32)
     if k.shape != (3, 3):
       raise DatasetError(f"{path}: 'intrinsic_matrix' has shape {k.shape}, expected (3, 3)")
-    factor = np.asarray(out["factor_depth"], dtype=np.float64).reshape(-1)
-    if factor.shape != (1,) or not np.isfinite(factor[0]) or factor[0] <= 0:
-      raise DatasetError(f"{path}: 'factor_depth' is {out['factor_depth']!r}, expected one "
-                         "positive number")
+    factor = _factor_depth(path, out["factor_depth"])
     if not (np.all(np.isfinite(poses)) and np.all(np.isfinite(k))):
       raise DatasetError(f"{path}: 'poses' or 'intrinsic_matrix' contains NaN/inf")
     out.update(poses=poses, cls_indexes=cls.astype(np.int32), intrinsic_matrix=k,
-               factor_depth=float(factor[0]))
+               factor_depth=factor)
     return out
 
   # -------------------------------------------------------------------- poses
@@ -582,7 +601,11 @@ class GraspNetDataset:
     return np.asarray(ids, np.int32), poses
 
   def camK(self, scene: int) -> np.ndarray:
-    """Intrinsics ``camK.npy``, float32 ``(3, 3)``."""
+    """Intrinsics ``camK.npy``, float32 ``(3, 3)`` (a fresh copy; the file is read once per
+    scene)."""
+    return self._camK_cache(int(scene)).copy()
+
+  def _load_camK(self, scene: int) -> np.ndarray:
     return _load_npy(self.camera_dir(scene) / "camK.npy", (3, 3), 2, "a (3, 3) matrix").astype(
       np.float32)
 

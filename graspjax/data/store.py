@@ -41,6 +41,7 @@ import json
 import math
 import os
 import struct
+import threading
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -494,3 +495,96 @@ class FrameStore:
 
   def __repr__(self) -> str:
     return f"FrameStore({str(self.root)!r}, {len(self)} frames)"
+
+
+# ------------------------------------------------------------------ dumps from a store
+
+
+def open_frames(root, camera: str, store=None) -> GraspNetDataset:
+  """The dataset at ``root`` for ``camera``, its frames read from ``store`` when one is given
+  (:class:`StoreView`)."""
+  return StoreView(root, store, camera) if store else GraspNetDataset(root, camera)
+
+
+class StoreView(GraspNetDataset):
+  """A dataset whose frames' RGB and depth come from a frame store instead of their PNGs.
+
+  Everything else (intrinsics, camera poses, segmentation, meta files, grasp labels) is read
+  from the dataset as before. What the view returns is what the PNG reader returns, bit for
+  bit: the store keeps the RGB as decoded and the depth as stored (uint16) with its factor,
+  and :meth:`depth` divides as :meth:`GraspNetDataset.depth` does. So a dump that reads a
+  store (``graspjax dump --store STORE``) writes the same files as one that decodes the
+  PNGs, without decoding. A frame the store does not hold is read from its PNGs.
+
+  Args:
+    root: the dataset the store was built from (its digest must match the store's).
+    store: the store folder (:class:`FrameStore`), built at the frames' own size (no
+      ``--frame-wh``): a dump searches the frame's own pixels.
+    camera: the camera of both.
+
+  Raises: :class:`StoreError` naming the store and what differs.
+  """
+
+  def __init__(self, root, store, camera: str = "kinect"):
+    super().__init__(root, camera)
+    self.store = store if isinstance(store, FrameStore) else FrameStore(store)
+    settings = self.store.settings
+    if settings["camera"] != camera:
+      raise StoreError(f"{self.store.root}: a frame store of camera {settings['camera']}, "
+                       f"not {camera}")
+    digest = outputs.dataset_digest(self.root)
+    if settings["dataset_digest"] != digest:
+      raise StoreError(f"{self.store.root}: built from another dataset (digest "
+                       f"{settings['dataset_digest']}) than {self.root} ({digest}); rebuild it "
+                       f"with `graspjax store build --dataset {self.root}`")
+    if settings.get("frame_wh"):
+      w, h = settings["frame_wh"]
+      raise StoreError(f"{self.store.root}: built with --frame-wh {w},{h}; a dump searches the "
+                       f"frames' own pixels, so it reads a store built without --frame-wh")
+    self._held = set(self.store.pairs())
+    self._make_reader()
+
+  def _make_reader(self):
+    self._lock = threading.Lock()
+    self._last = threading.local()  # the record this thread read last (rgb, then depth)
+
+  def __getstate__(self):
+    state = super().__getstate__()
+    state.pop("_lock", None)
+    state.pop("_last", None)
+    return state
+
+  def __setstate__(self, state):
+    super().__setstate__(state)
+    self._make_reader()
+
+  def __repr__(self):
+    return f"StoreView(root={str(self.root)!r}, store={str(self.store.root)!r}, camera={self.camera!r})"
+
+  def holds(self, scene: int, frame: int) -> bool:
+    """Whether the store holds the frame (else it is read from the PNGs)."""
+    return (int(scene), int(frame)) in self._held
+
+  def _record(self, scene: int, frame: int) -> dict[str, np.ndarray]:
+    last = getattr(self._last, "record", None)
+    if last is not None and self._last.key == (scene, frame):
+      return last
+    with self._lock:  # the source opens its shards once (its readers are thread-safe)
+      source = self.store.source
+    data = source[self.store.index(scene, frame)]
+    record = decode_record(data, f"{self.store.root} scene {scene} frame {frame}")
+    self._last.key, self._last.record = (scene, frame), record
+    return record
+
+  def rgb(self, scene: int, frame: int) -> np.ndarray:
+    if not self.holds(scene, frame):
+      return super().rgb(scene, frame)
+    return self._record(scene, frame)["rgb"]
+
+  def depth(self, scene: int, frame: int) -> np.ndarray:
+    if not self.holds(scene, frame):
+      return super().depth(scene, frame)
+    rec = self._record(scene, frame)
+    depth = rec["depth"].astype(np.float32)
+    depth /= np.float32(float(rec["depth_factor"]))  # as GraspNetDataset.depth divides
+    return depth
