@@ -57,11 +57,22 @@ def _sha(arrays: dict) -> str:
 
 
 def _noisy(out: Path) -> dict:
+  """The noise the stage added, exactly: for each depth PNG it rewrote, the noisy minus the
+  clean depth on the pixels valid in the clean frame (0 elsewhere). With integer depth the
+  rounded noise does not depend on the clean depth's values, only on the frame's seed, the
+  noise model and which pixels are valid, so the fingerprint follows the stage's behaviour
+  and not the renderer's last millimetre (which moves with the versions of its libraries)."""
   import cv2
 
-  depths = {str(p.relative_to(out)): cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-            for p in sorted(out.glob("scenes/*/*/depth/*.png")) if not p.is_symlink()}
-  return {"sha256": _sha(depths), "files": len(depths)}
+  noise = {}
+  for p in sorted(out.glob("scenes/*/*/depth/*.png")):
+    if p.is_symlink():
+      continue
+    clean_path = (p.parent.parent / "rgb").resolve().parent / "depth" / p.name  # the original
+    noisy = cv2.imread(str(p), cv2.IMREAD_UNCHANGED).astype(np.int32)
+    clean = cv2.imread(str(clean_path), cv2.IMREAD_UNCHANGED).astype(np.int32)
+    noise[str(p.relative_to(out))] = np.where(clean > 0, noisy - clean, 0)
+  return {"noise_sha256": _sha(noise), "files": len(noise)}
 
 
 def _tables(out: Path) -> dict:
