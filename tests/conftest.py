@@ -40,6 +40,11 @@ def find_oracle_python() -> str | None:
   return None
 
 
+ORACLE_CPU_FEATURES_OFF = "AVX512_SKX" if "avx512f" in (
+  Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").is_file() else "") else ""
+"""numpy CPU features the oracle runs without (``NPY_DISABLE_CPU_FEATURES``)."""
+
+
 class Oracle:
   """Runs a Python snippet in the graspnetAPI environment.
 
@@ -79,7 +84,11 @@ class Oracle:
     )
     proc = subprocess.run(
       [self.python, "-c", script], capture_output=True, text=True, timeout=timeout,
-      env={**os.environ, "XLA_FLAGS": "", "PYTHONPATH": ""},
+      env={**os.environ, "XLA_FLAGS": "", "PYTHONPATH": "",
+           # the C library's math functions, not SVML's: graspnetAPI's numpy (1.23) calls SVML
+           # on AVX-512 CPUs, whose acos differs by an ulp at the ties our evaluator decides
+           # with the C library's (graspjax.evaluation.force_closure.settle_cone_ties)
+           "NPY_DISABLE_CPU_FEATURES": ORACLE_CPU_FEATURES_OFF},
     )
     if proc.returncode != 0:
       raise RuntimeError(f"oracle script failed (rc={proc.returncode}):\n{proc.stderr[-4000:]}")

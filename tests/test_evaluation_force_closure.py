@@ -250,6 +250,52 @@ def test_mu_ladder_first_failure_stop():
   assert float(fc.antipodal_mu(same)[0]) == -1.0
 
 
+def _tie_contacts(rng, n):
+  """Contacts whose angle to the jaw line lies within a few ulps of a cone of the ladder."""
+  m = rng.choice(fc.MU_LADDER, n)
+  theta = np.arctan(m) + rng.integers(-8, 9, n) * 2.0 ** -53
+  p0 = rng.uniform(-0.05, 0.05, (n, 3))
+  length = rng.uniform(0.01, 0.1, n)
+  p1 = p0 + length[:, None] * np.array([0.0, 1.0, 0.0])
+  tilt = np.stack([np.sin(theta), np.cos(theta), np.zeros(n)], -1).astype(np.float32)
+  straight = np.tile(np.array([0.0, 1.0, 0.0], np.float32), (n, 1))
+  normals = np.stack([tilt, straight], 1).astype(np.float64)
+  return fc.Contacts(np.stack([p0, p1], 1), normals, np.ones((n, 2), bool))
+
+
+def test_cone_ties_are_decided_with_the_c_librarys_acos():
+  """At a tie the verdict hangs on acos's last bit; settle_cone_ties gives what dex-net
+  computes with the C library's acos (its per-grasp transcription, dexnet_mu), and XLA's
+  acos alone differs from it on some of these grasps, so the settling is needed."""
+  contacts = _tie_contacts(np.random.default_rng(5), 4000)
+  with jax.enable_x64(True):
+    fast = np.asarray(fc.antipodal_mu(contacts))
+  settled = fc.settle_cone_ties(contacts, fast)
+  slow = np.array([fc.dexnet_mu(p, n) for p, n in zip(contacts.points, contacts.normals)])
+  np.testing.assert_array_equal(settled, slow)
+  assert np.sum(fast != slow) > 0  # the ties XLA's acos decides otherwise
+  # grasps far from every cone keep their score, whatever it is
+  far = contacts._replace(normals=np.tile(np.array([[0.3, 1.0, 0.0], [0.0, 1.0, 0.0]]), (4, 1, 1)),
+                          points=contacts.points[:4], found=contacts.found[:4])
+  np.testing.assert_array_equal(fc.settle_cone_ties(far, np.full(4, 7.0)), np.full(4, 7.0))
+
+
+def test_a_box_edge_contact_at_45_degrees_is_a_tie_at_mu_one():
+  """The grasp the randomised agreement check found (a box's two edges, normals at 45
+  degrees to the jaw line): the angle is pi/4 plus one ulp with the C library's acos (fails
+  at mu = 1.0: score 1.2), exactly pi/4 with SVML's, which graspnetAPI's pinned numpy uses on
+  AVX-512 CPUs (passes: 1.0)."""
+  h = float.fromhex
+  points = [[h("0x1.0a69fd8adab9fp-6"), h("0x1.3d545c958232dp-5"), h("0x1.74a7a1732cc88p-7")],
+            [h("0x1.0a69fd8adab9fp-6"), h("-0x1.3c886eae134e3p-5"), h("0x1.74a7a1732cc88p-7")]]
+  normals = [[h("0x1.6a09e6p-1"), h("0x1.6a09e6p-1"), 0.0],
+             [h("0x1.6a09e6p-1"), -h("0x1.6a09e6p-1"), 0.0]]
+  assert fc.dexnet_mu(points, normals) == 1.2
+  c = fc.Contacts(np.array([points]), np.array([normals]), np.ones((1, 2), bool))
+  assert fc.settle_cone_ties(c, np.array([1.0]))[0] == 1.2
+  assert h("0x1.921fb54442d18p-1") <= np.arctan(1.0)  # SVML's acos there: inside the cone
+
+
 def test_jit_with_static_max_samples():
   rng = np.random.default_rng(3)
   centers, closing, widths = random_grasps(rng, 8)

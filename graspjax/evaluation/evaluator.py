@@ -572,11 +572,13 @@ def scene_force_closure(selected: list, collisions: list, empties: list, frame_p
         size = 256 if k <= 256 else cfg.fc_chunk  # few distinct shapes: few compilations
         def pad(a, fill=0.0, k=k, size=size):
           return np.concatenate([a, np.full((size - k,) + a.shape[1:], fill, a.dtype)])
-        mu = fc.force_closure_mu(
+        contacts = fc.find_contacts(
           sdf, pad(centers[sl]), pad(closing[sl], 1.0), pad(widths[sl]),
           num_samples=pad(n_samples[sl], 3), max_samples=max_samples,
         )
-        out[sl] = np.asarray(mu)[:k]
+        mu = np.asarray(fc.antipodal_mu(contacts))[:k]
+        contacts = fc.Contacts(*(np.asarray(a)[:k] for a in contacts))
+        out[sl] = fc.settle_cone_ties(contacts, mu)  # ties with a cone: the C library's acos
       start = 0
       for fi, idx in where:
         mus[fi][idx] = out[start : start + len(idx)]

@@ -59,6 +59,12 @@ Known differences from dex-net (rare; documented in the tests):
 * Degenerate normal fits (fewer than 3 on-surface samples around a contact) pick an
   arbitrary normal in both implementations, not necessarily the same one.
 * ``width == 0``: dex-net divides by zero; here no contact is found (score -1).
+* Ties with a friction cone (a contact angle equal to ``arctan(mu)`` up to the last bits,
+  as on a box's edge at mu = 1): the verdict depends on the math library's ``acos``, and so
+  does graspnetAPI's own (its pinned numpy calls SVML on AVX-512 CPUs and the C library
+  elsewhere). The evaluator decides ties with the C library's (:func:`settle_cone_ties`);
+  the label generator keeps XLA's, so at such a tie a label's mu and the metric's verdict can
+  differ by one rung.
 """
 
 from __future__ import annotations
@@ -562,6 +568,71 @@ def _antipodal_mu(contacts: Contacts, mu_ladder) -> jnp.ndarray:
   passed = antipodal_pass(contacts, ladder)
   count = jnp.sum(jnp.cumprod(passed.astype(jnp.int32), axis=-1), axis=-1)
   return jnp.where(count == 0, -1.0, ladder[jnp.maximum(count - 1, 0)]).astype(ladder.dtype)
+
+
+CONE_TIE = 1e-13
+"""Radians: a contact angle this close to a cone half-angle ``arctan(mu)`` of the ladder is a
+tie, decided again by :func:`settle_cone_ties`."""
+
+
+def settle_cone_ties(contacts: Contacts, mu, mu_ladder: Sequence[float] = MU_LADDER) -> np.ndarray:
+  """The official score of the grasps whose contact angle ties with a friction cone, decided
+  as dex-net decides it with the C library's ``acos`` and ``atan``; the others keep ``mu``.
+
+  Host numpy, float64. At a tie (a contact angle within :data:`CONE_TIE` of
+  ``arctan(mu)``: a contact on a box's edge has a 45-degree normal, exactly the cone of
+  mu = 1) the verdict hangs on the last bit of ``acos``, and math libraries differ there by
+  an ulp: XLA's (what :func:`antipodal_mu` computes with), numpy 2's, and SVML's, which the
+  numpy that graspnetAPI pins (1.23) calls on CPUs with AVX-512. graspnetAPI's verdict on
+  such a grasp therefore depends on the CPU it runs on. This function takes the C library's
+  ``acos``, what that numpy calls on every other CPU, in dex-net's order of operations
+  (``PointGraspMetrics3D.force_closure``: ``|n . d| / |n|``, then ``/ |d|``, then ``acos``;
+  a ratio past 1 gives NaN, which passes), and the ladder's first-failure rule.
+
+  Args:
+    contacts: :func:`find_contacts`'s result for ``N`` grasps.
+    mu: ``(N,)`` their scores from :func:`antipodal_mu`.
+
+  Returns: ``(N,)`` float64 scores.
+  """
+  p = np.asarray(contacts.points, np.float64)
+  nrm = np.asarray(contacts.normals, np.float64)
+  found = np.all(np.asarray(contacts.found), axis=-1)
+  out = np.array(mu, np.float64, copy=True).reshape(-1)
+  if not len(out):
+    return out
+  diff = p[:, 1] - p[:, 0]
+  with np.errstate(all="ignore"):
+    dist = np.linalg.norm(diff, axis=-1)
+    alpha = np.stack([np.arccos(np.abs(np.sum(nrm[:, k] * d, axis=-1))
+                                / np.linalg.norm(nrm[:, k], axis=-1) / dist)
+                      for k, d in ((0, diff), (1, -diff))], axis=-1)
+  cones = np.array([math.atan(m) for m in mu_ladder])
+  tie = np.any(np.abs(alpha[:, :, None] - cones) < CONE_TIE, axis=(1, 2)) & found
+  for i in np.flatnonzero(tie):
+    out[i] = dexnet_mu(p[i], nrm[i], mu_ladder)
+  return out
+
+
+def dexnet_mu(points, normals, mu_ladder: Sequence[float] = MU_LADDER) -> float:
+  """One grasp's official score from its two contacts, as graspnetAPI's ``get_grasp_score``
+  and dex-net's force-closure test compute it (numpy per contact, the C library's ``acos``
+  and ``atan``): the last mu of the ladder before its first failure, ``-1`` when the first
+  fails or the contacts coincide."""
+  p1, p2 = (np.asarray(x, np.float64) for x in points)
+  n1, n2 = (np.asarray(x, np.float64) for x in normals)
+  if np.array_equal(p1, p2):
+    return -1.0
+  score = -1.0
+  for m in mu_ladder:
+    for normal, contact, other in ((-n1, p1, p2), (-n2, p2, p1)):
+      diff = other - contact
+      ratio = float(abs(normal.dot(diff)) / np.linalg.norm(normal) / np.linalg.norm(diff))
+      alpha = math.acos(ratio) if -1.0 <= ratio <= 1.0 else math.nan
+      if alpha > math.atan(m):
+        return score
+    score = float(m)
+  return score
 
 
 def force_closure_mu(

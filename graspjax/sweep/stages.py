@@ -313,6 +313,7 @@ class EvaluateStage(Stage):
   """Score a dump with the GraspNet AP metric (:func:`graspjax.evaluation.scoring.score_dump`)."""
 
   kind: ClassVar[str] = "evaluate"
+  version: ClassVar[int] = 2  # 2: ties with a friction cone decided with the C library's acos
   dataset: DatasetRef
   dump: DumpStage
   camera: str
