@@ -584,8 +584,11 @@ PERFORMANCE = (  # (file, what, [(label, dotted key[, format])])
   ("evaluate_whole_scenes_cpu_rerun.json", "AP evaluation of two whole scenes, seconds",
    [("graspnetAPI (2 processes)", "official.wall_s_all_scenes"),
     ("graspjax (one process)", "ours_in_one_process.process_wall_s")]),
-  ("evaluator_agreement_cpu.json", "our evaluator against graspnetAPI",
+  ("evaluator_agreement_cpu.json", "our evaluator against graspnetAPI, 40 randomised scenes "
+   "(before cone ties were settled; graspnetAPI with SVML's acos)",
    [("images", "images"), ("identical", "identical")]),
+  ("evaluator_agreement_ties_cpu.json", "the scene with friction-cone ties, both sides with the "
+   "C library's acos", [("images", "images"), ("identical", "identical")]),
 )
 
 

@@ -13,6 +13,11 @@ read while it goes.
   python experiments/checks/evaluator_agreement.py --fixtures 4
   nohup python experiments/checks/evaluator_agreement.py --fixtures 40 \
     --out experiments/benchmarks/results/evaluator_agreement_cpu.json > agreement.log 2>&1 &
+  python experiments/checks/evaluator_agreement.py --merge A.json B.json --out ALL.json
+
+graspnetAPI runs with the C library's math functions (tests/conftest.py's
+``ORACLE_CPU_FEATURES_OFF``: its numpy calls SVML on AVX-512 CPUs, whose ``acos`` differs by
+an ulp at the friction-cone ties the evaluator decides with the C library's).
 """
 
 from __future__ import annotations
@@ -51,6 +56,26 @@ def summary(per_fixture: list, seconds: float) -> dict:
   }
 
 
+def merge(parts: list) -> dict:
+  """One JSON from :func:`summary`'s JSON of runs over disjoint seeds."""
+  seeds = [r["seed"] for p in parts for r in p["per_fixture"]]
+  if len(set(seeds)) != len(seeds):
+    raise SystemExit(f"--merge: the runs share seeds {sorted({s for s in seeds if seeds.count(s) > 1})}")
+  images = sum(p["images"] for p in parts)
+  def ap(key):
+    return sum(p[key] * p["images"] for p in parts) / max(images, 1)
+  identical = sum(p["identical"] for p in parts)
+  return {
+    "fixtures": sum(p["fixtures"] for p in parts), "images": images, "identical": identical,
+    "identical_rate": identical / max(images, 1), "ap_ours": ap("ap_ours"),
+    "ap_official": ap("ap_official"), "differ": [d for p in parts for d in p["differ"]],
+    "grasps": sum(p["grasps"] for p in parts), "blocked": sum(p["blocked"] for p in parts),
+    "mu_counts": {m: sum(p["mu_counts"][m] for p in parts) for m in parts[0]["mu_counts"]},
+    "per_fixture": [r for p in parts for r in p["per_fixture"]],
+    "seconds": round(sum(p["seconds"] for p in parts), 1),
+  }
+
+
 def main() -> int:
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   ap.add_argument("--fixtures", type=int, default=4, help="number of randomised scenes")
@@ -61,7 +86,19 @@ def main() -> int:
   ap.add_argument("--official", default="",
                   help="folder for graspnetAPI's results per scene (reused when present, so a "
                        "rerun rescores only our side)")
+  ap.add_argument("--merge", nargs="+", default=[], metavar="JSON",
+                  help="instead of running: add up the JSON of runs over other seeds (a long "
+                       "check run in parts) into one, printed and written to --out")
   args = ap.parse_args()
+  if args.merge:
+    out = merge([json.loads(Path(p).read_text()) for p in args.merge])
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.out:
+      from graspjax.io import atomic_write_text
+
+      atomic_write_text(args.out, text + "\n")
+    return 0
 
   import random_fixture as rf
   from conftest import Oracle, find_oracle_python
