@@ -587,8 +587,9 @@ PERFORMANCE = (  # (file, what, [(label, dotted key[, format])])
   ("evaluator_agreement_cpu.json", "our evaluator against graspnetAPI, 40 randomised scenes "
    "(before cone ties were settled; graspnetAPI with SVML's acos)",
    [("images", "images"), ("identical", "identical")]),
-  ("evaluator_agreement_ties_cpu.json", "the scene with friction-cone ties, both sides with the "
-   "C library's acos", [("images", "images"), ("identical", "identical")]),
+  ("evaluator_agreement_c_math_cpu.json", "our evaluator against graspnetAPI, both with the C "
+   "library's acos (the tie scene and 10 new ones)", [("images", "images"),
+                                                      ("identical", "identical")]),
 )
 
 
