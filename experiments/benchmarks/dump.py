@@ -19,9 +19,9 @@ differs, interleaved (A, B, A, B, ...), compiled first:
 * C1, the same dump with one reader thread: C / C1 is what the reader pool buys.
 
 Host side, before the timed runs: milliseconds per frame of
-:func:`graspjax.inference._load_views` (median over the frames, after one warm-up pass),
-split into decoding (``ds.rgb`` + ``ds.depth``: PNG decode and the conversions) and the
-rest (the input check, the network and searched views).
+:func:`graspjax.inference._load_views` (median over the frames, after one warm-up pass) and
+of the PNG decodes inside that same call, as experiments/benchmarks/dump_host.py times them
+(``dump_host.host_ms``).
 
 Agreement: the grasps of every frame, A against B (allclose; the batched network can
 differ from the per-frame one by float rounding, experiments/avn_batch_agreement.py), and
@@ -40,6 +40,8 @@ import subprocess
 import time
 
 import numpy as np
+
+from dump_host import host_ms  # this folder is on sys.path when run as a script
 
 
 def main(argv=None) -> int:
@@ -67,7 +69,9 @@ def main(argv=None) -> int:
   frame_ids = ds.frame_ids(a.scene)[: a.frames]
   if len(frame_ids) % a.batch:
     raise SystemExit(f"--frames {a.frames}: expected a multiple of --batch {a.batch}")
-  host_ms = _host_ms(ds, a.scene, frame_ids, config)
+  host = host_ms(lambda f: inference._load_views(ds, a.scene, f, config), frame_ids)
+  host = {k: round(v, 3) for k, v in host.items()}
+  host["frame_hw"] = list(ds.depth(a.scene, frame_ids[0]).shape)
   views = [inference._load_views(ds, a.scene, f, config)[:5] for f in frame_ids]
   det = inference.search_config(config, views[0][4], views[0][3].shape)
   keys = [jax.random.fold_in(jax.random.fold_in(jax.random.key(0), a.scene), f) for f in frame_ids]
@@ -130,7 +134,7 @@ def main(argv=None) -> int:
          "readers": {"C": readers, "C1": 1, "host_cores": inference.host_cores()},
          "ratio_C_over_C1_readers": round(med["C1_graspjax_dump_1_reader"]
                                           / med["C_graspjax_dump"], 2),
-         "load_views_ms_per_frame": host_ms,
+         "load_views_ms_per_frame": host,
          "runs_s": {k: [round(x, 3) for x in v] for k, v in times.items()},
          "frames_agreeing": f"{sum(agree)}/{len(agree)}",
          "dump_files_equal_C_vs_C1": readers_agree,
@@ -144,27 +148,6 @@ def main(argv=None) -> int:
     with atomic_open(a.out, "w") as f:
       f.write(text + "\n")
   return 0
-
-
-def _host_ms(ds, scene: int, frame_ids, config) -> dict:
-  """Median milliseconds per frame of :func:`graspjax.inference._load_views` on this host (one
-  thread), split into decoding (``ds.rgb`` + ``ds.depth``) and the rest; one warm-up pass."""
-  from graspjax import inference
-
-  decode, total = [], []
-  for rep in range(2):
-    for f in frame_ids:
-      t0 = time.perf_counter()
-      _ = ds.rgb(scene, f), ds.depth(scene, f)
-      t1 = time.perf_counter()
-      inference._load_views(ds, scene, f, config)
-      t2 = time.perf_counter()
-      if rep:
-        decode.append(t1 - t0)
-        total.append(t2 - t1)
-  d, t = float(np.median(decode)) * 1e3, float(np.median(total)) * 1e3
-  return {"decode": round(d, 3), "rest": round(t - d, 3), "load_views": round(t, 3),
-          "frame_hw": list(ds.depth(scene, frame_ids[0]).shape)}
 
 
 def _same_dumps(a: str, b: str) -> str:

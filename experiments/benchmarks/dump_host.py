@@ -52,7 +52,6 @@ GOAL_SCALING = 0.8
 
 def main(argv=None) -> int:
   from graspjax import inference
-  from graspjax.data import graspnet as graspnet_lib
   from graspjax.data.graspnet import GraspNetDataset
 
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -88,38 +87,9 @@ def main(argv=None) -> int:
       raise SystemExit(f"--store {a.store}: holds no frame {missing[0]} of scene {scene}")
     paths["store"] = lambda f: inference._load_views(view, scene, f, config)
 
-  decode, whole, beyond, stored = [], [], [], []
-  inner: list[float] = []  # the PNG decodes inside one _load_views call
-  imread = graspnet_lib._imread
-
-  def timed_imread(path, what):
-    t = time.perf_counter()
-    img = imread(path, what)
-    inner.append(time.perf_counter() - t)
-    return img
-
-  graspnet_lib._imread = timed_imread
-  try:
-    for rep in range(2):  # the first pass warms the page cache and the code paths
-      for f in frame_ids:
-        inner.clear()
-        t0 = time.perf_counter()
-        load(f)
-        t1 = time.perf_counter()
-        if "store" in paths:
-          paths["store"](f)
-        t2 = time.perf_counter()
-        if rep:
-          decode.append(sum(inner))
-          whole.append(t1 - t0)
-          beyond.append((t1 - t0) - sum(inner))
-          stored.append(t2 - t1)
-  finally:
-    graspnet_lib._imread = imread
-  ms = {"decode_ms": _median_ms(decode), "load_views_ms": _median_ms(whole),
-        "beyond_decode_ms": _median_ms(beyond)}
+  ms = host_ms(load, frame_ids, also=paths.get("store"))
   if "store" in paths:
-    ms["store_load_views_ms"] = _median_ms(stored)
+    ms["store_load_views_ms"] = ms.pop("also_ms")
 
   reference = [load(f) for f in frame_ids]
   runs = [(name, n) for name in paths for n in counts]
@@ -162,6 +132,49 @@ def main(argv=None) -> int:
     with atomic_open(a.out, "w") as f:
       f.write(text + "\n")
   return 0
+
+
+def host_ms(load, frame_ids, also=None) -> dict:
+  """Median milliseconds per frame of ``load(f)`` (one thread, after a warm-up pass over the
+  frames): ``load_views_ms``, the whole call; ``decode_ms``, the PNG decodes inside that same
+  call (the dataset reader's ``cv2.imread``, timed where it is called); ``beyond_decode_ms``,
+  the median of their difference. With ``also``, ``also(f)`` is timed after each ``load(f)``
+  (interleaved) as ``also_ms``."""
+  from graspjax.data import graspnet as graspnet_lib
+
+  decode, whole, beyond, other = [], [], [], []
+  inner: list[float] = []  # the PNG decodes inside one call
+  imread = graspnet_lib._imread
+
+  def timed_imread(path, what):
+    t = time.perf_counter()
+    img = imread(path, what)
+    inner.append(time.perf_counter() - t)
+    return img
+
+  graspnet_lib._imread = timed_imread
+  try:
+    for rep in range(2):  # the first pass warms the page cache and the code paths
+      for f in frame_ids:
+        inner.clear()
+        t0 = time.perf_counter()
+        load(f)
+        t1 = time.perf_counter()
+        if also is not None:
+          also(f)
+        t2 = time.perf_counter()
+        if rep:
+          decode.append(sum(inner))
+          whole.append(t1 - t0)
+          beyond.append((t1 - t0) - sum(inner))
+          other.append(t2 - t1)
+  finally:
+    graspnet_lib._imread = imread
+  ms = {"decode_ms": _median_ms(decode), "load_views_ms": _median_ms(whole),
+        "beyond_decode_ms": _median_ms(beyond)}
+  if also is not None:
+    ms["also_ms"] = _median_ms(other)
+  return ms
 
 
 def _median_ms(values) -> float:
