@@ -99,12 +99,13 @@ def _trial(labels: dict, base: float, rng, scenes=(100, 101, 102), frames=(0, 16
 
 @pytest.fixture
 def published(tmp_path):
-  """A published main_small (AVN far above GG-CNN, level with Fang) and nothing else."""
+  """A published main_small (the AVN with the paper's search far above GG-CNN, level with
+  Fang; the default search above it) and nothing else."""
   rng = np.random.default_rng(0)
   trials = []
   for camera in ("realsense", "kinect"):
-    for method, base in (("AVN(RGB)+FAS", 20.0), ("Random+FAS", 2.0), ("GG-CNN", 8.0),
-                         ("Fang et al. (point cloud)", 20.0)):
+    for method, base in ((write.AVN_PAPER, 20.0), (write.RANDOM_PAPER, 2.0), ("GG-CNN", 8.0),
+                         ("Fang et al. (point cloud)", 20.0), (write.AVN, 26.0)):
       for seed in range(3):
         trials.append(_trial({"camera": camera, "method": method, "seed": str(seed)}, base, rng))
   folder = tmp_path / "results" / "main_small"
@@ -123,9 +124,17 @@ def test_the_book_states_verdicts_from_the_intervals(published, tmp_path):
   assert f"Every table comes from commit `{'a' * 12}`." in text
   lines = text.splitlines()
   claim = {l.split(":")[0] + ":" + l.split(":")[1]: l for l in lines if l.startswith("- ") and " above " in l}
-  assert claim["- realsense: AVN(RGB)+FAS above GG-CNN"].endswith("**supported**")
-  assert claim["- kinect: AVN(RGB)+FAS above Random+FAS"].endswith("**supported**")
-  assert "inconclusive" in claim["- realsense: AVN(RGB)+FAS above Fang et al. (point cloud)"]
+  avn = write.AVN_PAPER
+  assert claim[f"- realsense: {avn} above GG-CNN"].endswith("**supported**")
+  assert claim[f"- kinect: {avn} above {write.RANDOM_PAPER}"].endswith("**supported**")
+  assert "inconclusive" in claim[f"- realsense: {avn} above Fang et al. (point cloud)"]
+  assert claim["- kinect: beyond the paper, the default search (occlusion-aware) above the "
+               "paper's"].endswith("**supported**")
+  # Table I: the paper's RGBD-Grasp beside the paper's search, the default in a row of its own
+  rgbd = next(l for l in lines if l.startswith(f"| {avn} |"))
+  assert "| 27.98 |" not in rgbd and "| 28.0 |" in rgbd  # the paper's RealSense seen, 27.98
+  default = next(l for l in lines if l.startswith(f"| {write.AVN} |"))
+  assert default.split("|")[2].strip() == "-"
   # the paper's numbers beside ours, the pending entries with their commands
   row = next(l for l in lines if l.startswith("| GG-CNN |"))
   assert "| 15.5 |" in row and "| 13.3 |" in row  # Table I, RealSense seen and similar
@@ -228,7 +237,7 @@ def test_defaults_are_chosen_on_the_validation_rows(tmp_path):
   says the code still uses the old one), a lead within noise keeps it, a study scored
   without val says so, and an entry not published is pending."""
   assert write.default_friction_row() == "0.4" and write.default_fas_grid_row() == "paper"
-  assert write.default_occlusion_row() == "paper grid, no occlusion (default)"
+  assert write.default_occlusion_row() == "paper grid, t = 4 cm"  # detector.DEFAULT_FAS
   rng = np.random.default_rng(1)
   splits = ("seen", "similar", "novel", "val")
 
@@ -255,3 +264,22 @@ def test_defaults_are_chosen_on_the_validation_rows(tmp_path):
   assert "| keep 0.4: " in rows["friction"], rows["friction"]
   with pytest.raises(KeyError, match="not among"):
     write.choose_default({"0.2": []}, "0.4")
+
+
+def test_an_ablation_row_is_compared_with_the_reference_of_its_own_camera(tmp_path):
+  """Two cameras: each row's difference pairs its images with its own camera's reference row
+  (the same scenes and frames), never with the other camera's."""
+  rng = np.random.default_rng(2)
+  off, on = write.study_occlusion.VARIANTS[0][0], "paper grid, t = 4 cm"
+  trials = [_trial({"camera": camera, "fas": fas, "seed": str(seed)}, base + lead, rng)
+            for camera, base in (("realsense", 30.0), ("kinect", 10.0))
+            for fas, lead in ((off, 0.0), (on, 5.0)) for seed in range(3)]
+  _publish(tmp_path, "occlusion_small", trials)
+  text = write.render(write.load_entries(tmp_path / "results"), bench_dir=tmp_path / "none")
+  section = text.split("### occlusion-aware FAS")[1].split("### ")[0]
+  for camera in ("realsense", "kinect"):
+    row = next(l for l in section.splitlines() if l.startswith(f"| camera={camera}, fas={on} |"))
+    lead = float(row.split("|")[3].split("[")[0])
+    assert 3.0 < lead < 7.0, row
+    ref = next(l for l in section.splitlines() if l.startswith(f"| camera={camera}, fas={off} |"))
+    assert ref.endswith("| reference |")

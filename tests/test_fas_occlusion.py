@@ -220,7 +220,9 @@ def test_occlusion_is_a_config_field_with_checks():
   cfg = config_lib.apply_overrides(detector.DetectorConfig(), ["fas.occlusion_thickness=Infinity"])
   assert cfg.fas.occlusion_thickness == math.inf
   assert config_lib.from_json(detector.DetectorConfig, config_lib.to_json(cfg)) == cfg
-  assert fas.FASConfig().occlusion_thickness == 0.0
+  assert fas.FASConfig().occlusion_thickness == 0.0 and detector.PAPER_FAS == fas.FASConfig()
+  # the detector's default: the paper's grid with t = 4 cm (docs/method.md, the book's defaults)
+  assert detector.DetectorConfig().fas == dataclasses.replace(fas.FASConfig(), occlusion_thickness=0.04)
   for bad in (-0.01, math.nan):
     with pytest.raises(ValueError, match="occlusion_thickness"):
       fas.FASConfig(occlusion_thickness=bad)

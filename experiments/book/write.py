@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.book import paper, queue
-from experiments.configs import study_ablation_fas, study_occlusion
+from experiments.configs import study_ablation_fas, study_common as common, study_occlusion
 from graspjax.avn.labels import LabelConfig
 from graspjax.io import atomic_write_bytes
 from graspjax.search.detector import DetectorConfig
@@ -40,6 +40,9 @@ BENCHMARKS = queue.ROOT / "experiments" / "benchmarks" / "results"
 SPLITS = paper.SPLITS
 CAMERAS = paper.CAMERAS
 AVN = "AVN(RGB)+FAS"
+PAPER_SEARCH = common.PAPER_SEARCH_LABEL
+AVN_PAPER = f"{AVN} {PAPER_SEARCH}"
+RANDOM_PAPER = f"Random+FAS {PAPER_SEARCH}"
 FANG = "Fang et al. (point cloud)"
 
 
@@ -238,14 +241,21 @@ def _paper_cell(method: str, camera: str, split: str) -> str:
   return f"{paper.TABLE_I[method][camera][split][0]:.1f}"
 
 
-TABLE_I_ROWS = (  # (paper row, our method label)
-  ("Random", "Random+FAS"),
+TABLE_I_ROWS = (  # (paper row, our method label); the paper's rows are its own search
+  ("Random", RANDOM_PAPER),
+  (None, "Random+FAS"),
   ("GG-CNN", "GG-CNN"),
   ("Chu et al.", "Chu et al."),
   ("Fang et al.", f"{FANG} + collision detector"),
   (None, FANG),
-  ("RGBD-Grasp", AVN),
+  ("RGBD-Grasp", AVN_PAPER),
+  (None, AVN),
 )
+"""Table I's rows: RGBD-Grasp and Random are the paper's search (no occlusion model); the
+rows without a paper value are the detector's default search (occlusion-aware) and Fang et
+al. without its collision detector."""
+TABLE_I_AGAINST = (RANDOM_PAPER, "GG-CNN", "Chu et al.", f"{FANG} + collision detector", FANG)
+"""The rows the paper's method is claimed to beat (Fang et al. both ways)."""
 
 
 def section_header(b: Book) -> None:
@@ -302,26 +312,34 @@ def section_table_i(b: Book) -> None:
       rows.append(row)
     b.add(f"**{camera}**: AP in the paper / here (mean over seeds [95% interval]).", "")
     b.table(["method"] + [f"{s} {w}" for s in SPLITS for w in ("paper", "here")], rows)
-  b.add("Claims (differences of the mean AP over the three test splits, seeds paired):", "")
+  b.add("Claims of the paper (its method: the AVN with the paper's search; differences of the "
+        "mean AP over the three test splits, seeds paired):", "")
   claims = []
   for camera in CAMERAS:
-    avn = e.select("mean", camera=camera, method=AVN)
-    for _, ours in TABLE_I_ROWS[:-1]:
+    avn = e.select("mean", camera=camera, method=AVN_PAPER)
+    for ours in TABLE_I_AGAINST:
       other = e.select("mean", camera=camera, method=ours)
       if other:
-        claims.append(b.claim(f"{camera}: {AVN} above {ours}", difference(avn, other)))
-    novel, seen = e.select("novel", camera=camera, method=AVN), e.select("seen", camera=camera, method=AVN)
+        claims.append(b.claim(f"{camera}: {AVN_PAPER} above {ours}", difference(avn, other)))
+    novel = e.select("novel", camera=camera, method=AVN_PAPER)
+    seen = e.select("seen", camera=camera, method=AVN_PAPER)
     claims.append(b.claim(f"{camera}: the AVN's AP falls from seen to novel objects",
                           unpaired_difference(seen, novel)))
+    default = e.select("mean", camera=camera, method=AVN)
+    if default and avn:
+      claims.append(b.claim(f"{camera}: beyond the paper, the default search (occlusion-aware) "
+                            f"above the paper's", difference(default, avn)))
   b.add(*claims, "")
   random_share = []
   for camera in CAMERAS:
-    a, r = cell(e.select("mean", camera=camera, method=AVN)), cell(e.select("mean", camera=camera, method="Random+FAS"))
+    a = cell(e.select("mean", camera=camera, method=AVN_PAPER))
+    r = cell(e.select("mean", camera=camera, method=RANDOM_PAPER))
     if a and r and a.value > 0:
       random_share.append(f"{camera} {100 * r.value / a.value:.0f}% here, "
                           f"{100 * paper.mean_ap('Random', camera) / paper.mean_ap('RGBD-Grasp', camera):.0f}% in the paper")
   if random_share:
-    b.add("Random+FAS keeps, of the AVN's mean AP: " + "; ".join(random_share) + ".", "")
+    b.add("Random+FAS keeps, of the AVN's mean AP (both with the paper's search): "
+          + "; ".join(random_share) + ".", "")
 
 
 def section_cross(b: Book) -> None:
@@ -421,7 +439,7 @@ ABLATIONS = (  # (entry, axis, the paper's setting or the default, what it varie
   ("ablation_visibility_small", "visibility", "on", "the label visibility filter"),
   ("ablation_encoder_small", "encoder", "tiny", "the encoder"),
   ("ablation_fas_small", "fas_grid", "paper", "the FAS search grid"),
-  ("occlusion_small", "fas", "paper grid, no occlusion (default)", "occlusion-aware FAS"),
+  ("occlusion_small", "fas", study_occlusion.VARIANTS[0][0], "occlusion-aware FAS"),
   ("batch_small", "batch", "8", "the global batch (equal training images)"),
   ("store_small", "input", "PNG", "training from the frame store, augmented on the device"),
 )
@@ -438,15 +456,16 @@ def section_beyond(b: Book) -> None:
     if e is None:
       continue
     groups = _row_groups(e, axis)
-    ref = [k for k in groups if dict(k).get(axis) == reference]
     rows = []
     for key, recs in groups.items():
+      # the reference row of the same other labels (the same camera: the same images)
+      ref = tuple((k, reference if k == axis else v) for k, v in key)
       c = cell(recs)
-      d = None if not ref or key == ref[0] else difference(recs, groups[ref[0]])
+      d = None if key == ref or ref not in groups else difference(recs, groups[ref])
       if d is not None:
         b.differences += 1
       rows.append([", ".join(f"{k}={v}" for k, v in key), _text(c),
-                   "reference" if ref and key == ref[0] else ("-" if d is None else d.text())])
+                   "reference" if key == ref else ("-" if d is None else d.text())])
     b.table(["row", "mean AP", f"difference to {axis}={reference}"], rows)
 
 
@@ -487,9 +506,9 @@ def default_occlusion_row() -> str | None:
 DEFAULTS = (  # (entry, axis, where the default lives, the row the code's default is)
   ("ablation_friction_small", "friction", "graspjax.avn.labels.LabelConfig.friction_threshold",
    default_friction_row),
-  ("ablation_fas_small", "fas_grid", "graspjax.search.fas.FASConfig.widths / deltas",
+  ("ablation_fas_small", "fas_grid", "graspjax.search.detector.DEFAULT_FAS: widths / deltas",
    default_fas_grid_row),
-  ("occlusion_small", "fas", "graspjax.search.fas.FASConfig.occlusion_thickness",
+  ("occlusion_small", "fas", "graspjax.search.detector.DEFAULT_FAS: occlusion_thickness",
    default_occlusion_row),
 )
 

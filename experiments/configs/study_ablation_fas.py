@@ -1,6 +1,8 @@
 """Ablation: the FAS search grid (widths x approach offsets), one trained AVN.
 
-All trials share one trained model; only the dump stage's FAS config changes.
+All trials share one trained model; only the dump stage's FAS grid changes. Every grid
+searches with the detector's default occlusion model
+(:data:`graspjax.search.detector.DEFAULT_FAS`; study_occlusion.py varies that model).
 
   graspjax sweep experiments/configs/study_ablation_fas.py:small
 """
@@ -24,7 +26,8 @@ def get_config(scale: str = "small") -> StudyConfig:
   return StudyConfig(
     name=f"ablation_fas_{scale}",
     description="FAS width/offset grids: the paper's 10 widths x 5 offsets, the released "
-    "code's single 0.10 m width, a coarse grid, and no offset search.",
+    "code's single 0.10 m width, a coarse grid, and no offset search (each with the "
+    "detector's default occlusion model).",
     # the main study's RGB model (same train stage: trained once for both studies)
     base=dataclasses.replace(common.base(scale), train_set=common.TRAIN_RGB),
     axes=(Axis("fas_grid", tuple(AxisValue(k, v) for k, v in GRIDS.items())), common.seed_axis()),

@@ -66,6 +66,12 @@ def base(scale: str) -> ExperimentConfig:
     train_config=f"experiments/configs/train_{scale}.py")
 
 
+PAPER_SEARCH = ("dump.fas.occlusion_thickness=0.0",)
+"""The paper's Fast Analytic Search (:data:`graspjax.search.detector.PAPER_FAS`): the
+detector's default with the occlusion model off."""
+PAPER_SEARCH_LABEL = "(the paper's search)"
+
+
 def methods() -> tuple[AxisValue, ...]:
   """The paper's main-table rows: AVN(RGB)+FAS and Random+FAS; the planar control row (the
   same AVN restricted to the classes a rectangle grasp can be, graspnetAPI's 8.11-degree cone
@@ -75,11 +81,18 @@ def methods() -> tuple[AxisValue, ...]:
   cells of the ground-truth segmentation (uses ground truth); plus two ground-truth
   orientation oracles: GT-AVH+FAS (binary AVH: every labelled (cell, class) with the same
   score, so the grasps reach the metric in random order) and GT-AVH(mu-ranked)+FAS (AVH
-  graded by the best friction coefficient of each (cell, class): the ranked oracle)."""
+  graded by the best friction coefficient of each (cell, class): the ranked oracle).
+  Every FAS row searches with the detector's default (occlusion-aware,
+  :data:`graspjax.search.detector.DEFAULT_FAS`); AVN(RGB)+FAS and Random+FAS also run with
+  the paper's own search (no occlusion model): the rows the results book sets beside the
+  paper's Table I."""
   return (AxisValue("AVN(RGB)+FAS", ("source=avn",) + train_set("modality", "rgb")),
+          AxisValue(f"AVN(RGB)+FAS {PAPER_SEARCH_LABEL}",
+                    ("source=avn",) + PAPER_SEARCH + train_set("modality", "rgb")),
           AxisValue("AVN(RGB, planar views)+FAS",
                     ("source=avn", "dump.planar_cone_deg=8.11") + train_set("modality", "rgb")),
           AxisValue("Random+FAS", ("source=random",)),
+          AxisValue(f"Random+FAS {PAPER_SEARCH_LABEL}", ("source=random",) + PAPER_SEARCH),
           AxisValue("Random+FAS (workspace: plane)",
                     ("source=random", "dump.frame.workspace=plane")),
           AxisValue("Random+FAS (workspace: GT, uses ground truth)",

@@ -3,8 +3,8 @@
 One trained AVN(RGB) per camera and seed (the main study's model, shared through the stage
 store); only the dump stage's FAS changes. The search treats the space behind each valid
 depth pixel, along its camera ray, as occupied up to a thickness ``t``
-(``fas.occlusion_thickness``; 0 = off, the default; ``Infinity`` = everything behind the
-surface). Each thickness runs on the paper's grid (10 widths x 5 offsets); the released
+(``fas.occlusion_thickness``; 0 = off, the paper's search; ``Infinity`` = everything behind
+the surface). Each thickness runs on the paper's grid (10 widths x 5 offsets); the released
 code's single 0.10 m width runs without and with the unbounded model. Read the AP beside
 the share of scored grasps that collide and that are empty
 (``python -m experiments.analysis outcomes WORKDIR --axis fas --stages STORE``).
@@ -17,15 +17,18 @@ from graspjax.sweep import Axis, AxisValue, PlotSpec, StudyConfig, TableSpec, Tr
 from experiments.configs import study_common as common
 
 WIDTH_010 = ("dump.fas.widths=[0.10]",)
+OFF = ("dump.fas.occlusion_thickness=0.0",)
 VARIANTS = (
-  ("paper grid, no occlusion (default)", ()),
+  ("paper grid, no occlusion (the paper)", OFF),
   ("paper grid, t = 1 cm", ("dump.fas.occlusion_thickness=0.01",)),
   ("paper grid, t = 2 cm", ("dump.fas.occlusion_thickness=0.02",)),
   ("paper grid, t = 4 cm", ("dump.fas.occlusion_thickness=0.04",)),
   ("paper grid, t = unbounded", ("dump.fas.occlusion_thickness=Infinity",)),
-  ("width 0.10 m (released), no occlusion", WIDTH_010),
+  ("width 0.10 m (released), no occlusion", WIDTH_010 + OFF),
   ("width 0.10 m (released), t = unbounded", WIDTH_010 + ("dump.fas.occlusion_thickness=Infinity",)),
 )
+"""Every row names its thickness, so the rows do not move with the detector's default
+(:data:`graspjax.search.detector.DEFAULT_FAS`; the results book says which row it is)."""
 
 
 def get_config(scale: str = "small") -> StudyConfig:
@@ -40,6 +43,6 @@ def get_config(scale: str = "small") -> StudyConfig:
           common.seed_axis()),
     tables=(TableSpec("AP by FAS variant and camera", rows=("fas",), cols=("camera", "split"),
                       metrics=("AP",)),),
-    paper="Not in the paper: its FAS, like ours by default, tests the gripper against the "
-    "visible surface only, while the metric collides it with the full object models.",
+    paper="Not in the paper: its FAS tests the gripper against the visible surface only, "
+    "while the metric collides it with the full object models.",
   )

@@ -54,6 +54,16 @@ from graspjax.search import fas as fas_lib
 from graspjax.search import released as released_lib
 
 
+PAPER_FAS = fas_lib.FASConfig()
+"""The paper's Fast Analytic Search: its grid (widths 0.01..0.10 m x offsets -0.02..0.02 m),
+the gripper tested against the observed points only (``--set fas.occlusion_thickness=0``)."""
+
+DEFAULT_FAS = dataclasses.replace(PAPER_FAS, occlusion_thickness=0.04)
+"""The detector's default search: the paper's grid with the occlusion model at ``t = 4 cm``
+(:mod:`graspjax.search.occlusion`), chosen on the validation scenes of the synthetic
+benchmark over the paper's search, other thicknesses and the released single width
+(experiments/RESULTS.md, "Defaults chosen on the validation scenes")."""
+
 SOURCES = ("avn", "gt", "random", "pointnet_fas")
 """Where a detector's AVH comes from (module docstring); only ``random`` changes what the
 detector does (it draws its own AVH)."""
@@ -70,7 +80,8 @@ class DetectorConfig:
     source: 'avn' | 'gt' | 'random' | 'pointnet_fas' (see the module docstring).
     min_score: candidates below this confidence are dropped (``-inf``: none).
     tie_break: amplitude of uniform noise added to the AVH to break ties.
-    fas: the Fast Analytic Search settings (also the decoding's ``fas.cell_depth``).
+    fas: the Fast Analytic Search settings (also the decoding's ``fas.cell_depth``); default
+      :data:`DEFAULT_FAS` (occlusion-aware), the paper's own search :data:`PAPER_FAS`.
     search: how candidates become grasps: 'fas' (default: the paper's Fast Analytic
       Search, :func:`graspjax.search.fas.fas`) or 'released' (the authors' released search,
       :func:`graspjax.search.released.released_search`: width 0.10 m only, 3 shifts along the
@@ -99,7 +110,7 @@ class DetectorConfig:
   source: Literal["avn", "gt", "random", "pointnet_fas"] = "avn"
   min_score: float = -math.inf
   tie_break: float = 1e-6
-  fas: fas_lib.FASConfig = fas_lib.FASConfig()
+  fas: fas_lib.FASConfig = DEFAULT_FAS
   search: Literal["fas", "released"] = "fas"
   released: released_lib.ReleasedConfig = released_lib.ReleasedConfig()
   nms: bool = True

@@ -263,6 +263,7 @@ class DumpStage(Stage):
   dataset."""
 
   kind: ClassVar[str] = "dump"
+  version: ClassVar[int] = 2  # 2: the detector's default search is occlusion-aware
   accelerated: ClassVar[bool] = True
   dataset: DatasetRef | NoisyStage
   splits: tuple[str, ...]
