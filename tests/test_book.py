@@ -283,3 +283,26 @@ def test_an_ablation_row_is_compared_with_the_reference_of_its_own_camera(tmp_pa
     assert 3.0 < lead < 7.0, row
     ref = next(l for l in section.splitlines() if l.startswith(f"| camera={camera}, fas={off} |"))
     assert ref.endswith("| reference |")
+
+
+def test_the_plan_counts_a_shared_stage_once_and_times_stages_by_their_kind(tmp_path):
+  from experiments.book import plan
+
+  listing = ("study s: 2 trials\n  a\n    [done] tables-1  {}\n    [todo] train-2  {}\n"
+             "    [todo] dump-3  {}\n  b\n    [todo] train-2  {}\n    [todo] dump-4  {}\n")
+  first = plan.parse_dry_run(listing)
+  assert first == {"tables-1": True, "train-2": False, "dump-3": False, "dump-4": False}
+  second = plan.parse_dry_run("    [done] train-2  {}\n    [todo] dump-5  {}\n    [todo] noisy-6  {}\n")
+  for key, seconds in (("train-a", 400), ("train-b", 600), ("dump-c", 100)):
+    (tmp_path / key).mkdir()
+    (tmp_path / key / "result.json").write_text(json.dumps({"seconds": seconds}))
+  (tmp_path / "dump-d").mkdir()  # unfinished: no result.json
+  seconds = plan.median_seconds(tmp_path)
+  assert seconds == {"train": 500.0, "dump": 100.0}
+  rows = plan.tally([("one", first), ("two", second), ("robot", None)], seconds)
+  assert rows[0] == {"name": "one", "todo": {"train": 1, "dump": 2}, "estimate_s": 700.0}
+  # train-2 is the first entry's; a noisy stage has no finished stage to time it by
+  assert rows[1] == {"name": "two", "todo": {"dump": 1, "noisy": 1}, "estimate_s": None}
+  assert rows[2]["todo"] is None
+  text = "\n".join(plan.lines(rows, seconds, "c" * 40))
+  assert "one" in text and "1 train, 2 dump: 0.2 h" in text and "?" in text

@@ -1,4 +1,4 @@
-"""``python -m experiments.book status|queue|write``: the canonical studies at one commit,
+"""``python -m experiments.book status|plan|queue|write``: the canonical studies at one commit,
 and the results book written from them."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from experiments.book import queue, robot, write
+from experiments.book import plan, queue, robot, write
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,6 +25,9 @@ def main(argv: list[str] | None = None) -> int:
                  help="run the entries of this commit in a worktree of it (default: HEAD, here)")
   s = sub.add_parser("status", help="each canonical entry: done at HEAD (or --commit), stale or missing")
   s.add_argument("--commit", default=None, metavar="REV")
+  pl = sub.add_parser("plan", help="the stages each entry still has to run at HEAD (or --commit), "
+                      "and an estimate of their time")
+  pl.add_argument("--commit", default=None, metavar="REV")
   w = sub.add_parser("write", help="write experiments/RESULTS.md from the published results")
   w.add_argument("--check", action="store_true", help="exit 1 when RESULTS.md differs from its data")
   args = ap.parse_args(argv)
@@ -41,6 +44,12 @@ def main(argv: list[str] | None = None) -> int:
   if args.cmd == "status":
     print("\n".join(queue.status_lines(commit)))
     return 0
+  if args.cmd == "plan":
+    try:
+      return plan.main(args.commit)
+    except RuntimeError as e:
+      print(f"python -m experiments.book plan: {e}", file=sys.stderr)
+      return 1
   if args.dry_run:
     todo = [queue.entry(n) for n in args.only] if args.only else [
       e for e in queue.ENTRIES if queue.state(e, commit) != "done"]

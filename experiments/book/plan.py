@@ -1,0 +1,119 @@
+"""What the queue still has to compute at a commit: stages to run per entry, and an estimate.
+
+  python -m experiments.book plan [--commit REV]
+
+Each sweep entry's ``graspjax sweep --dry-run`` (run in the commit's worktree when ``--commit``
+is given, like the queue) lists its stages, done or not, in the commit's store. A stage that
+several entries share (a model the main table trains and the noise table reuses) is counted
+once, by the first entry in queue order that needs it. The estimate multiplies the stages to
+run by the median seconds of the finished stages of the same kind in that store (the
+``seconds`` of their ``result.json``): seconds of whatever machine ran them, with its load at
+the time; "?" where no stage of a kind has finished yet. Entries that are not sweeps (the robot
+trials) and an entry's ``before`` commands are listed without an estimate.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+from pathlib import Path
+
+from experiments.book import queue
+
+KINDS = ("noisy", "tables", "train", "dump", "evaluate")
+
+
+def parse_dry_run(text: str) -> dict[str, bool]:
+  """``{stage key: done}`` from a ``graspjax sweep --dry-run`` listing."""
+  out: dict[str, bool] = {}
+  for line in text.splitlines():
+    parts = line.split()
+    if len(parts) >= 2 and parts[0] in ("[done]", "[todo]"):
+      out[parts[1]] = out.get(parts[1], False) or parts[0] == "[done]"
+  return out
+
+
+def kind(key: str) -> str:
+  return key.rsplit("-", 1)[0]
+
+
+def median_seconds(stages: Path) -> dict[str, float]:
+  """Median ``seconds`` of the finished stages of each kind in the store ``stages``."""
+  seconds: dict[str, list[float]] = {}
+  for result in stages.glob("*/result.json") if stages.is_dir() else ():
+    try:
+      s = json.loads(result.read_text()).get("seconds")
+    except (OSError, json.JSONDecodeError):
+      continue
+    if isinstance(s, (int, float)):
+      seconds.setdefault(kind(result.parent.name), []).append(float(s))
+  return {k: statistics.median(v) for k, v in seconds.items()}
+
+
+def tally(listings: list[tuple[str, dict[str, bool] | None]], seconds: dict[str, float]) -> list[dict]:
+  """Per entry (queue order): the stages it must run that no earlier entry runs, by kind, and
+  the estimate in seconds (None when a kind to run has no finished stage to time it by, or the
+  entry is not a sweep)."""
+  seen: set[str] = set()
+  rows = []
+  for name, stages in listings:
+    if stages is None:
+      rows.append({"name": name, "todo": None, "estimate_s": None})
+      continue
+    todo: dict[str, int] = {}
+    for key, done in stages.items():
+      if not done and key not in seen:
+        todo[kind(key)] = todo.get(kind(key), 0) + 1
+      seen.add(key)
+    est = (sum(n * seconds[k] for k, n in todo.items())
+           if all(k in seconds for k in todo) else None)
+    rows.append({"name": name, "todo": todo, "estimate_s": est})
+  return rows
+
+
+def dry_run(e: queue.Entry, commit: str, tree: Path | None) -> dict[str, bool] | None:
+  """The stages of a sweep entry at ``commit`` (None for an entry that is not a sweep)."""
+  argv = queue.command(e, commit)
+  if "sweep" not in argv[:4]:
+    return None
+  cwd = queue.ROOT if tree is None else tree
+  if tree is not None:
+    argv = [str(queue.ROOT / a) if a.startswith("runs/") else a for a in argv]
+  proc = subprocess.run([*argv, "--dry-run"], cwd=cwd, capture_output=True, text=True, check=False)
+  if proc.returncode != 0:
+    raise RuntimeError(f"{e.name}: the dry run exited with {proc.returncode}: "
+                       f"{proc.stderr.strip().splitlines()[-1:] or ''}")
+  return parse_dry_run(proc.stdout)
+
+
+def lines(rows: list[dict], seconds: dict[str, float], commit: str) -> list[str]:
+  out = [f"commit {commit[:12]}: stages still to run (a shared stage counted once, by the first "
+         f"entry that needs it); the estimate times them by the median seconds of this store's "
+         f"finished stages (" + ", ".join(f"{k} {seconds[k]:.0f} s" for k in KINDS if k in seconds)
+         + ")"]
+  total, unknown = 0.0, False
+  for r in rows:
+    if r["todo"] is None:
+      out.append(f"  {r['name']:<30} not a sweep: no estimate")
+      continue
+    todo = ", ".join(f"{r['todo'][k]} {k}" for k in KINDS if r["todo"].get(k)) or "nothing"
+    est = "?" if r["estimate_s"] is None else f"{r['estimate_s'] / 3600:.1f} h"
+    total += r["estimate_s"] or 0.0
+    unknown |= r["estimate_s"] is None and bool(r["todo"])
+    e = queue.entry(r["name"]) if r["name"] in {x.name for x in queue.ENTRIES} else None
+    before = f" (after {len(e.before)} build command(s))" if e is not None and e.before else ""
+    out.append(f"  {r['name']:<30} {todo}: {est}{before}")
+  out.append(f"  total: {total / 3600:.1f} h of stage seconds{' and the entries marked ?' if unknown else ''}")
+  return out
+
+
+def main(commit_rev: str | None = None, log=print) -> int:
+  commit = queue.git("rev-parse", "--verify", f"{commit_rev or 'HEAD'}^{{commit}}")
+  tree = queue.checkout(commit) if commit_rev else None
+  listings = [(e.name, dry_run(e, commit, tree)) for e in queue.ENTRIES]
+  stages = queue.ROOT / queue.workdirs(commit, queue.ENTRIES[0])[1]
+  seconds = median_seconds(stages)
+  for line in lines(tally(listings, seconds), seconds, commit):
+    log(line)
+  return 0
