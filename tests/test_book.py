@@ -143,7 +143,7 @@ def test_the_book_states_verdicts_from_the_intervals(published, tmp_path):
   # the stage versions it was made with still hold; a bump says so
   bumped = {**published["main_small"].provenance, "stage_versions": {"train": 0}}
   published["main_small"].provenance = bumped
-  assert "**Stage versions changed since these runs** (train 0 -> 1)" in write.render(published)
+  assert f"**Stage versions changed since these runs** (train 0 -> {stages.TrainStage.version})" in write.render(published)
 
 
 def test_a_difference_of_identical_rows_is_zero_and_a_drop_pairs_seeds(published):
@@ -306,3 +306,16 @@ def test_the_plan_counts_a_shared_stage_once_and_times_stages_by_their_kind(tmp_
   assert rows[2]["todo"] is None
   text = "\n".join(plan.lines(rows, seconds, "c" * 40))
   assert "one" in text and "1 train, 2 dump: 0.2 h" in text and "?" in text
+
+
+def test_a_default_study_run_with_other_stage_versions_says_to_rerun_it(tmp_path):
+  rng = np.random.default_rng(3)
+  trials = [_trial({"friction": f, "seed": str(seed)}, base, rng, splits=("seen", "val"))
+            for f, base in (("0.4", 12.0), ("0.8", 20.0)) for seed in range(3)]
+  _publish(tmp_path, "ablation_friction_small", trials)
+  prov = tmp_path / "results" / "ablation_friction_small" / "provenance.json"
+  prov.write_text(json.dumps({**json.loads(prov.read_text()), "stage_versions": {"train": 0}}))
+  text = write.render(write.load_entries(tmp_path / "results"), bench_dir=tmp_path / "none")
+  row = next(l for l in text.splitlines() if l.startswith("| friction |"))
+  assert (f"ran before stage versions changed (train 0 -> {stages.TrainStage.version}), so rerun "
+          f"it to choose; on its rows: **switch to 0.8**") in row

@@ -97,9 +97,16 @@ def test_main_and_noise_studies_have_the_papers_shape():
   workspaces = {m: t.experiment.dump_set for m, t in methods.items()
                 if t.experiment.source == "random"}
   assert workspaces == {"Random+FAS": (),
+                        "Random+FAS (the paper's search)": ("fas.occlusion_thickness=0.0",),
                         "Random+FAS (workspace: plane)": ("frame.workspace=plane",),
                         "Random+FAS (workspace: GT, uses ground truth)": ("frame.workspace=gt",)}
   assert {t.experiment.seed for t in main} == {0, 1, 2}                 # every row with 3 seeds
+  # the paper's-search AVN row is a dump of the same trained model as the default row
+  trains = {(dict(t.labels)["method"], dict(t.labels)["camera"], t.experiment.seed):
+            S.plan_trial(t, REF).train.key for t in main if t.experiment.source == "avn"}
+  for (method, camera, seed), key in trains.items():
+    if method == "AVN(RGB)+FAS (the paper's search)":
+      assert key == trains["AVN(RGB)+FAS", camera, seed]
   assert all(t.experiment.train_camera == t.experiment.test_camera for t in main)
   noise = S.expand_trials(S.load_study(f"{ROOT}/experiments/configs/study_noise.py:small"))
   plans = [S.plan_trial(t, REF) for t in noise]

@@ -559,6 +559,10 @@ def section_defaults(b: Book) -> None:
       b.differences += 1
     state = (f"keep {current}: {reason}" if chosen == current else
              f"**switch to {chosen}**: {reason}; the code still uses {current}")
+    changed = _changed_stage_versions({name: e})
+    if changed:  # its rows were made by other behaviour than the code's
+      state = (f"ran before stage versions changed ({', '.join(changed)}), so rerun it to "
+               f"choose; on its rows: {state}")
     rows_out.append([axis, where, current, state, f"`{name}`"])
   b.table(["setting", "where", "code default", "on the validation scenes", "entry"], rows_out)
 

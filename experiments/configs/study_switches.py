@@ -16,9 +16,10 @@ GT_MASK = ("dump.frame.workspace=gt",)
 
 
 def switches() -> tuple[AxisValue, ...]:
-  return (AxisValue("paper FAS", AVN),
+  paper = AVN + common.PAPER_SEARCH  # the paper's search, not the detector's occlusion default
+  return (AxisValue("paper FAS", paper),
           AxisValue("released search", AVN + ("dump.search=released",)),
-          AxisValue("paper FAS + GT workspace mask (uses ground truth)", AVN + GT_MASK),
+          AxisValue("paper FAS + GT workspace mask (uses ground truth)", paper + GT_MASK),
           AxisValue("released search + GT workspace mask (uses ground truth)",
                     AVN + ("dump.search=released",) + GT_MASK))
 
