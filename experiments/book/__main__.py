@@ -28,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
   pl = sub.add_parser("plan", help="the stages each entry still has to run at HEAD (or --commit), "
                       "and an estimate of their time")
   pl.add_argument("--commit", default=None, metavar="REV")
+  pl.add_argument("--timing", default=None, metavar="STORE",
+                  help="time the stages by another store's finished ones (an earlier commit's)")
   w = sub.add_parser("write", help="write experiments/RESULTS.md from the published results")
   w.add_argument("--check", action="store_true", help="exit 1 when RESULTS.md differs from its data")
   args = ap.parse_args(argv)
@@ -46,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
   if args.cmd == "plan":
     try:
-      return plan.main(args.commit)
+      return plan.main(args.commit, timing=args.timing)
     except RuntimeError as e:
       print(f"python -m experiments.book plan: {e}", file=sys.stderr)
       return 1

@@ -1,6 +1,6 @@
 """What the queue still has to compute at a commit: stages to run per entry, and an estimate.
 
-  python -m experiments.book plan [--commit REV]
+  python -m experiments.book plan [--commit REV] [--timing STORE]
 
 Each sweep entry's ``graspjax sweep --dry-run`` (run in the commit's worktree when ``--commit``
 is given, like the queue) lists its stages, done or not, in the commit's store. A stage that
@@ -9,7 +9,8 @@ once, by the first entry in queue order that needs it. The estimate multiplies t
 run by the median seconds of the finished stages of the same kind in that store (the
 ``seconds`` of their ``result.json``): seconds of whatever machine ran them, with its load at
 the time; "?" where no stage of a kind has finished yet. Entries that are not sweeps (the robot
-trials) and an entry's ``before`` commands are listed without an estimate.
+trials) and an entry's ``before`` commands are listed without an estimate. ``--timing STORE``
+takes the seconds from another store (an earlier commit's) instead.
 """
 
 from __future__ import annotations
@@ -87,10 +88,11 @@ def dry_run(e: queue.Entry, commit: str, tree: Path | None) -> dict[str, bool] |
   return parse_dry_run(proc.stdout)
 
 
-def lines(rows: list[dict], seconds: dict[str, float], commit: str) -> list[str]:
+def lines(rows: list[dict], seconds: dict[str, float], commit: str,
+          source: str = "this store") -> list[str]:
   out = [f"commit {commit[:12]}: stages still to run (a shared stage counted once, by the first "
-         f"entry that needs it); the estimate times them by the median seconds of this store's "
-         f"finished stages (" + ", ".join(f"{k} {seconds[k]:.0f} s" for k in KINDS if k in seconds)
+         f"entry that needs it); the estimate times them by the median seconds of the finished "
+         f"stages of {source} (" + ", ".join(f"{k} {seconds[k]:.0f} s" for k in KINDS if k in seconds)
          + ")"]
   total, unknown = 0.0, False
   for r in rows:
@@ -108,12 +110,14 @@ def lines(rows: list[dict], seconds: dict[str, float], commit: str) -> list[str]
   return out
 
 
-def main(commit_rev: str | None = None, log=print) -> int:
+def main(commit_rev: str | None = None, log=print, timing: str | None = None) -> int:
+  """``timing``: another stage store to take the seconds per kind from (e.g. an earlier
+  commit's, before this commit's store has finished stages of every kind)."""
   commit = queue.git("rev-parse", "--verify", f"{commit_rev or 'HEAD'}^{{commit}}")
   tree = queue.checkout(commit) if commit_rev else None
   listings = [(e.name, dry_run(e, commit, tree)) for e in queue.ENTRIES]
   stages = queue.ROOT / queue.workdirs(commit, queue.ENTRIES[0])[1]
-  seconds = median_seconds(stages)
-  for line in lines(tally(listings, seconds), seconds, commit):
+  seconds = median_seconds(Path(timing) if timing else stages)
+  for line in lines(tally(listings, seconds), seconds, commit, timing or "this store"):
     log(line)
   return 0
