@@ -21,8 +21,9 @@ import subprocess
 from pathlib import Path
 
 from experiments.book import queue
+from graspjax.sweep import stages as stages_lib
 
-KINDS = ("noisy", "tables", "train", "dump", "evaluate")
+KINDS = tuple(cls.kind for cls in stages_lib.STAGE_KINDS)
 
 
 def parse_dry_run(text: str) -> dict[str, bool]:
@@ -75,16 +76,14 @@ def tally(listings: list[tuple[str, dict[str, bool] | None]], seconds: dict[str,
 
 def dry_run(e: queue.Entry, commit: str, tree: Path | None) -> dict[str, bool] | None:
   """The stages of a sweep entry at ``commit`` (None for an entry that is not a sweep)."""
-  argv = queue.command(e, commit)
+  argv = queue.command(e, commit, tree=tree)
   if "sweep" not in argv[:4]:
     return None
   cwd = queue.ROOT if tree is None else tree
-  if tree is not None:
-    argv = [str(queue.ROOT / a) if a.startswith("runs/") else a for a in argv]
   proc = subprocess.run([*argv, "--dry-run"], cwd=cwd, capture_output=True, text=True, check=False)
   if proc.returncode != 0:
-    raise RuntimeError(f"{e.name}: the dry run exited with {proc.returncode}: "
-                       f"{proc.stderr.strip().splitlines()[-1:] or ''}")
+    last = (proc.stderr.strip().splitlines() or ["no message"])[-1]
+    raise RuntimeError(f"{e.name}: the dry run exited with {proc.returncode}: {last}")
   return parse_dry_run(proc.stdout)
 
 
@@ -92,8 +91,9 @@ def lines(rows: list[dict], seconds: dict[str, float], commit: str,
           source: str = "this store") -> list[str]:
   out = [f"commit {commit[:12]}: stages still to run (a shared stage counted once, by the first "
          f"entry that needs it); the estimate times them by the median seconds of the finished "
-         f"stages of {source} (" + ", ".join(f"{k} {seconds[k]:.0f} s" for k in KINDS if k in seconds)
-         + ")"]
+         f"stages of {source} ("
+         + (", ".join(f"{k} {seconds[k]:.0f} s" for k in KINDS if k in seconds)
+            or "none finished yet: --timing STORE takes another store's") + ")"]
   total, unknown = 0.0, False
   for r in rows:
     if r["todo"] is None:
@@ -103,7 +103,7 @@ def lines(rows: list[dict], seconds: dict[str, float], commit: str,
     est = "?" if r["estimate_s"] is None else f"{r['estimate_s'] / 3600:.1f} h"
     total += r["estimate_s"] or 0.0
     unknown |= r["estimate_s"] is None and bool(r["todo"])
-    e = queue.entry(r["name"]) if r["name"] in {x.name for x in queue.ENTRIES} else None
+    e = next((x for x in queue.ENTRIES if x.name == r["name"]), None)
     before = f" (after {len(e.before)} build command(s))" if e is not None and e.before else ""
     out.append(f"  {r['name']:<30} {todo}: {est}{before}")
   out.append(f"  total: {total / 3600:.1f} h of stage seconds{' and the entries marked ?' if unknown else ''}")

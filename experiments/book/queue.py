@@ -200,14 +200,18 @@ def _fill(argv, workdir, stages) -> list[str]:
   return [str(a).replace("{workdir}", str(workdir)).replace("{stages}", str(stages)) for a in argv]
 
 
-def command(e: Entry, commit: str, argv: tuple[str, ...] | None = None) -> list[str]:
-  """The entry's command (or one of its ``before`` commands) with its folders filled in."""
+def command(e: Entry, commit: str, argv: tuple[str, ...] | None = None,
+            tree: Path | None = None) -> list[str]:
+  """The entry's command (or one of its ``before`` commands) with its folders filled in; run
+  in the checkout ``tree``, its ``runs/`` folders are the repository's."""
   workdir, stages = workdirs(commit, e)
   argv = _fill(e.argv if argv is None else argv, workdir, stages)
   if argv[0] == "graspjax":  # the environment's entry point, not whatever is on PATH
     argv = [sys.executable, "-m", "graspjax.cli", *argv[1:]]
   elif argv[0] == "python":
     argv = [sys.executable, *argv[1:]]
+  if tree is not None:
+    argv = [str(ROOT / a) if a.startswith("runs/") else a for a in argv]
   return argv
 
 
@@ -268,9 +272,7 @@ def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dic
   before = resource.getrusage(resource.RUSAGE_CHILDREN)
   start, started = time.time(), time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
   for step in (*e.before, e.argv):
-    argv = command(e, commit, step)
-    if tree is not None:
-      argv = [str(ROOT / a) if a.startswith("runs/") else a for a in argv]
+    argv = command(e, commit, step, tree)
     log(f"[book] {e.name}: {' '.join(argv[2:] if argv[0] == sys.executable else argv)}")
     proc = subprocess.run(argv, cwd=cwd, env=env, check=False)
     if proc.returncode != 0:
