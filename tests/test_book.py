@@ -290,9 +290,9 @@ def test_the_plan_counts_a_shared_stage_once_and_times_stages_by_their_kind(tmp_
 
   listing = ("study s: 2 trials\n  a\n    [done] tables-1  {}\n    [todo] train-2  {}\n"
              "    [todo] dump-3  {}\n  b\n    [todo] train-2  {}\n    [todo] dump-4  {}\n")
-  first = plan.parse_dry_run(listing)
+  first = queue.parse_dry_run(listing)
   assert first == {"tables-1": True, "train-2": False, "dump-3": False, "dump-4": False}
-  second = plan.parse_dry_run("    [done] train-2  {}\n    [todo] dump-5  {}\n    [todo] noisy-6  {}\n")
+  second = queue.parse_dry_run("    [done] train-2  {}\n    [todo] dump-5  {}\n    [todo] noisy-6  {}\n")
   for key, seconds in (("train-a", 400), ("train-b", 600), ("dump-c", 100)):
     (tmp_path / key).mkdir()
     (tmp_path / key / "result.json").write_text(json.dumps({"seconds": seconds}))
@@ -306,6 +306,46 @@ def test_the_plan_counts_a_shared_stage_once_and_times_stages_by_their_kind(tmp_
   assert rows[2]["todo"] is None
   text = "\n".join(plan.lines(rows, seconds, "c" * 40))
   assert "one" in text and "1 train, 2 dump: 0.2 h" in text and "?" in text
+
+
+def test_an_entry_records_what_its_parts_took_and_the_book_counts_a_shared_stage_once(
+    tmp_path, monkeypatch):
+  """The provenance's cost is the store's stage seconds (not the last run's wall time, which
+  misses stages an earlier, stopped run finished); the book's cost section sums each stage
+  once, by the first entry in queue order that lists it."""
+  store = tmp_path / "stages"
+  for key, seconds in (("train-a", 900.0), ("dump-b", 60.0), ("dump-c", 40.0)):
+    (store / key).mkdir(parents=True)
+    (store / key / "result.json").write_text(json.dumps({"seconds": seconds}))
+  (store / "dump-d").mkdir()  # listed but unfinished: no seconds
+  assert queue.stage_seconds({"train-a", "dump-b", "dump-d"}, store) == {
+    "dump-b": 60.0, "dump-d": None, "train-a": 900.0}
+  # an entry that is not a sweep: the seconds of the files its ``timed`` glob finds
+  monkeypatch.setattr(queue, "ROOT", tmp_path)
+  monkeypatch.setattr(queue, "RUNS", type(queue.RUNS)("runs"))
+  robot = queue.entry("robot_small")
+  work = tmp_path / "runs" / ("e" * 12) / "robot_small"
+  for i, seconds in enumerate((100.0, 250.5)):
+    (work / "single" / "avn" / f"seed_{i}").mkdir(parents=True)
+    (work / "single" / "avn" / f"seed_{i}" / "protocol.json").write_text(
+      json.dumps({"seconds": seconds}))
+  assert queue.entry_cost(robot, "e" * 40, None) == {"cost_s": 350.5, "cost_parts": 2}
+
+  rng = np.random.default_rng(4)
+  trials = [_trial({"method": "AVN(RGB)+FAS", "seed": "0"}, 20.0, rng)]
+  for name, stage_s in (("main_small", {"train-a": 900.0, "dump-b": 60.0}),
+                        ("cross_small", {"train-a": 900.0, "dump-c": 40.0})):
+    _publish(tmp_path, name, trials)
+    prov = tmp_path / "results" / name / "provenance.json"
+    prov.write_text(json.dumps({**json.loads(prov.read_text()), "stage_s": stage_s,
+                                "cost_s": sum(stage_s.values())}))
+  text = write.render(write.load_entries(tmp_path / "results"), bench_dir=tmp_path / "none")
+  assert "Its stages (1 train, 1 dump) took 0.3 h of stage time" in text
+  section = text.split("## What the book cost")[1].split("## ")[0]
+  rows = {r.split(" | ")[0].strip("| `"): r for r in section.splitlines() if r.startswith("| ")}
+  assert rows["main_small"].startswith("| `main_small` | 1 train, 1 dump | 0.3 |")
+  assert rows["cross_small"].startswith("| `cross_small` | 1 dump | 0.0 |")  # train-a: main's
+  assert rows["total"].startswith("| total |  | 0.3 |")
 
 
 def test_a_default_study_run_with_other_stage_versions_says_to_rerun_it(tmp_path):

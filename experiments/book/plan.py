@@ -15,25 +15,14 @@ takes the seconds from another store (an earlier commit's) instead.
 
 from __future__ import annotations
 
-import json
 import statistics
-import subprocess
 from pathlib import Path
 
 from experiments.book import queue
+from experiments.book.queue import dry_run
 from graspjax.sweep import stages as stages_lib
 
 KINDS = tuple(cls.kind for cls in stages_lib.STAGE_KINDS)
-
-
-def parse_dry_run(text: str) -> dict[str, bool]:
-  """``{stage key: done}`` from a ``graspjax sweep --dry-run`` listing."""
-  out: dict[str, bool] = {}
-  for line in text.splitlines():
-    parts = line.split()
-    if len(parts) >= 2 and parts[0] in ("[done]", "[todo]"):
-      out[parts[1]] = out.get(parts[1], False) or parts[0] == "[done]"
-  return out
 
 
 def kind(key: str) -> str:
@@ -44,12 +33,9 @@ def median_seconds(stages: Path) -> dict[str, float]:
   """Median ``seconds`` of the finished stages of each kind in the store ``stages``."""
   seconds: dict[str, list[float]] = {}
   for result in stages.glob("*/result.json") if stages.is_dir() else ():
-    try:
-      s = json.loads(result.read_text()).get("seconds")
-    except (OSError, json.JSONDecodeError):
-      continue
-    if isinstance(s, (int, float)):
-      seconds.setdefault(kind(result.parent.name), []).append(float(s))
+    s = queue.json_seconds(result)
+    if s is not None:
+      seconds.setdefault(kind(result.parent.name), []).append(s)
   return {k: statistics.median(v) for k, v in seconds.items()}
 
 
@@ -72,19 +58,6 @@ def tally(listings: list[tuple[str, dict[str, bool] | None]], seconds: dict[str,
            if all(k in seconds for k in todo) else None)
     rows.append({"name": name, "todo": todo, "estimate_s": est})
   return rows
-
-
-def dry_run(e: queue.Entry, commit: str, tree: Path | None) -> dict[str, bool] | None:
-  """The stages of a sweep entry at ``commit`` (None for an entry that is not a sweep)."""
-  argv = queue.command(e, commit, tree=tree)
-  if "sweep" not in argv[:4]:
-    return None
-  cwd = queue.ROOT if tree is None else tree
-  proc = subprocess.run([*argv, "--dry-run"], cwd=cwd, capture_output=True, text=True, check=False)
-  if proc.returncode != 0:
-    last = (proc.stderr.strip().splitlines() or ["no message"])[-1]
-    raise RuntimeError(f"{e.name}: the dry run exited with {proc.returncode}: {last}")
-  return parse_dry_run(proc.stdout)
 
 
 def lines(rows: list[dict], seconds: dict[str, float], commit: str,

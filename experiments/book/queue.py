@@ -3,7 +3,8 @@
 Every table of experiments/RESULTS.md comes from a study run by this queue: each entry is a
 command run in the repository root (a ``graspjax sweep`` of a study config, mostly) whose
 outputs are copied into ``experiments/results/<name>/`` beside a ``provenance.json``: the
-commit it ran at, the command, the machine, wall and CPU seconds. All entries of one commit
+commit it ran at, the command, the machine, the wall and CPU seconds of the run that finished
+it, and what its parts took whichever run computed them (each stage's seconds in the store). All entries of one commit
 share one stage store (``runs/book/<commit>/stages``), so a model trained for the main table
 serves the cross-camera and noise tables, and nothing computed at another commit is reused:
 every table of a commit is computed from scratch at that commit.
@@ -61,6 +62,8 @@ class Entry:
     claim: what it measures, in a few words (the book's sections refer to it).
     before: commands run first, in order (e.g. building the frame store a study reads;
       resumable, like the entry's own command).
+    timed: for an entry that is not a sweep, a glob (in its workdir) of the JSON files whose
+      ``seconds`` add up to what its runs cost (a sweep's stages are timed by the store).
   """
 
   name: str
@@ -68,6 +71,7 @@ class Entry:
   outputs: tuple[str, ...]
   claim: str
   before: tuple[tuple[str, ...], ...] = ()
+  timed: str = ""
 
 
 def sweep(name: str, study: str, claim: str, *sets: str, before=()) -> Entry:
@@ -115,7 +119,8 @@ ENTRIES: tuple[Entry, ...] = (
   Entry("robot_small", ("python", "-m", "experiments.book.robot", "--stages", "{stages}",
                         "--workdir", "{workdir}"), ("results.json",),
         "the paper's robot protocols in simulation: the main table's RealSense detectors and "
-        "three oracles or floors, three protocol seeds (after main_small)"),
+        "three oracles or floors, three protocol seeds (after main_small)",
+        timed="*/*/seed_*/protocol.json"),
   sweep("store_small", "experiments/configs/study_store.py:small",
         "training from the frame store with device augmentation against from the PNGs",
         before=(SMALL_STORE,)),
@@ -262,6 +267,61 @@ def checkout(commit: str) -> Path:
   return tree
 
 
+def parse_dry_run(text: str) -> dict[str, bool]:
+  """``{stage key: done}`` from a ``graspjax sweep --dry-run`` listing."""
+  out: dict[str, bool] = {}
+  for line in text.splitlines():
+    parts = line.split()
+    if len(parts) >= 2 and parts[0] in ("[done]", "[todo]"):
+      out[parts[1]] = out.get(parts[1], False) or parts[0] == "[done]"
+  return out
+
+
+def dry_run(e: Entry, commit: str, tree: Path | None) -> dict[str, bool] | None:
+  """The stages of a sweep entry at ``commit``, done or not (None for an entry that is not a
+  sweep)."""
+  argv = command(e, commit, tree=tree)
+  if "sweep" not in argv[:4]:
+    return None
+  cwd = ROOT if tree is None else tree
+  proc = subprocess.run([*argv, "--dry-run"], cwd=cwd, capture_output=True, text=True, check=False)
+  if proc.returncode != 0:
+    last = (proc.stderr.strip().splitlines() or ["no message"])[-1]
+    raise RuntimeError(f"{e.name}: the dry run exited with {proc.returncode}: {last}")
+  return parse_dry_run(proc.stdout)
+
+
+def json_seconds(path: Path) -> float | None:
+  try:
+    s = json.loads(path.read_text()).get("seconds")
+  except (OSError, json.JSONDecodeError, AttributeError):
+    return None
+  return float(s) if isinstance(s, (int, float)) else None
+
+
+def stage_seconds(keys, store: Path) -> dict[str, float | None]:
+  """``{stage key: seconds}`` of the stages ``keys`` in ``store`` (their ``result.json``'s
+  wall seconds; None for one without)."""
+  return {k: json_seconds(store / k / "result.json") for k in sorted(keys)}
+
+
+def entry_cost(e: Entry, commit: str, tree: Path | None) -> dict:
+  """What a finished entry's parts took, whichever run of the queue computed them:
+  ``cost_s`` (total seconds) and, for a sweep, ``stage_s`` (``{stage key: seconds}``, so that
+  the book counts a stage that several entries share once); for an entry with ``timed``, the
+  ``seconds`` of those files. Empty when neither applies."""
+  workdir, store = workdirs(commit, e)
+  if e.timed:
+    parts = [json_seconds(p) for p in sorted((ROOT / workdir).glob(e.timed))]
+    return {"cost_s": round(sum(p for p in parts if p is not None), 1), "cost_parts": len(parts)}
+  listing = dry_run(e, commit, tree)
+  if listing is None:
+    return {}
+  per = stage_seconds(listing, ROOT / store)
+  return {"cost_s": round(sum(v for v in per.values() if v is not None), 1),
+          "stage_s": {k: None if v is None else round(v, 1) for k, v in per.items()}}
+
+
 def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dict:
   """Run one entry to completion and publish it; returns its provenance record. ``tree``:
   the checkout of ``commit`` to run in (None: the repository itself, at ``commit``)."""
@@ -279,6 +339,7 @@ def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dic
       raise RuntimeError(f"{e.name}: the command exited with {proc.returncode}; rerun the queue "
                          f"to resume it (finished stages are kept in {workdir.parent / 'stages'})")
   after = resource.getrusage(resource.RUSAGE_CHILDREN)
+  cost = entry_cost(e, commit, tree)
   record = {
     "name": e.name, "claim": e.claim, "commit": commit,
     "command": " && ".join(" ".join(_fill(a, f"runs/book/{commit[:12]}/{e.name}",
@@ -290,7 +351,9 @@ def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dic
     "stage_versions": stages.stage_versions(),
     "note": "wall and CPU seconds of the run that finished this entry; stages it found "
             "already done in the commit's store (by an earlier entry, or by an earlier run of "
-            "this one that was stopped) cost nothing here",
+            "this one that was stopped) cost nothing here; cost_s is what the entry's parts "
+            "took, whichever run computed them",
+    **cost,
   }
   publish(e, workdir, record)
   log(f"[book] {e.name}: done in {record['wall_s']:.0f} s wall, {record['cpu_s']:.0f} CPU-s")

@@ -212,7 +212,7 @@ class Book:
     cmd = p.get("command", "")
     self.add(f"Command: `{cmd}` at commit `{p.get('commit', '?')[:12]}`; the run that finished "
              f"it: {_hours(p.get('cpu_s'))} CPU-hours, {_hours(p.get('wall_s'))} h wall on "
-             f"{_machine(p.get('machine', {}))}.", "")
+             f"{_machine(p.get('machine', {}))}.{_cost_text(p)}", "")
 
   def claim(self, text: str, d: Difference | None, sign: int = 1) -> str:
     self.verdicts += 1
@@ -229,6 +229,27 @@ def _text(c: Cell | None) -> str:
 
 def _hours(seconds) -> str:
   return "?" if seconds is None else f"{float(seconds) / 3600:.1f}"
+
+
+def _stage_counts(stage_s: dict) -> str:
+  """``"24 train, 84 dump"``: the stages of ``{stage key: seconds}`` by kind, in pipeline order."""
+  counts: dict[str, int] = {}
+  for key in stage_s:
+    counts[key.rsplit("-", 1)[0]] = counts.get(key.rsplit("-", 1)[0], 0) + 1
+  order = {c.kind: i for i, c in enumerate(stages.STAGE_KINDS)}
+  return ", ".join(f"{counts[k]} {k}"
+                   for k in sorted(counts, key=lambda k: (order.get(k, len(order)), k)))
+
+
+def _cost_text(p: dict) -> str:
+  """What the entry's parts took, whichever runs computed them (empty for a provenance that
+  predates the record)."""
+  if "cost_s" not in p:
+    return ""
+  if "stage_s" in p:
+    return (f" Its stages ({_stage_counts(p['stage_s'])}) took {_hours(p['cost_s'])} h of "
+            "stage time, some shared with other entries (the cost section counts each once).")
+  return f" Its {p.get('cost_parts', '?')} runs took {_hours(p['cost_s'])} h."
 
 
 def _machine(m: dict) -> str:
@@ -664,6 +685,36 @@ def section_method(b: Book) -> None:
         "effect would still exclude zero by chance.", "")
 
 
+def section_cost(b: Book) -> None:
+  """What the published entries cost: each stage counted once, by the first entry (queue
+  order) that lists it; the runs of an entry that is not a sweep as they are."""
+  rows, seen, total = [], set(), 0.0
+  for qe in queue.ENTRIES:
+    e = b.entries.get(qe.name)
+    if e is None or "cost_s" not in e.provenance:
+      continue
+    p = e.provenance
+    if "stage_s" in p:
+      own = {k: v for k, v in p["stage_s"].items() if k not in seen}
+      seen.update(p["stage_s"])
+      secs = sum(v for v in own.values() if v is not None)
+      what = _stage_counts(own) or "none of its own"
+    else:
+      secs, what = float(p["cost_s"]), f"{p.get('cost_parts', '?')} runs"
+    total += secs
+    rows.append([f"`{qe.name}`", what, _hours(secs), f"`{p.get('commit', '?')[:12]}`"])
+  if not rows:
+    return
+  b.add("## What the book cost", "",
+        "Seconds of each stage's own run (its `result.json`), summed per entry, a stage that "
+        "several entries share counted once by the first of them in queue order: wall time on "
+        "the machine each entry names, under the load of the engine its command names "
+        "(`local:2`: two stages side by side). `python -m experiments.book plan` estimates what "
+        "is still to run.", "")
+  b.table(["entry", "stages (its own)", "stage hours", "commit"],
+          rows + [["total", "", _hours(total), ""]])
+
+
 def render(entries: dict[str, Entry] | None = None, bench_dir: Path = BENCHMARKS) -> str:
   """The book's Markdown."""
   b = Book(load_entries() if entries is None else entries)
@@ -676,6 +727,7 @@ def render(entries: dict[str, Entry] | None = None, bench_dir: Path = BENCHMARKS
   section_beyond(b)
   section_defaults(b)
   section_performance(b, bench_dir)
+  section_cost(b)
   section_method(b)
   return "\n".join(b.lines).rstrip() + "\n"
 
