@@ -320,6 +320,11 @@ def test_an_entry_records_what_its_parts_took_and_the_book_counts_a_shared_stage
   (store / "dump-d").mkdir()  # listed but unfinished: no seconds
   assert queue.stage_seconds({"train-a", "dump-b", "dump-d"}, store) == {
     "dump-b": 60.0, "dump-d": None, "train-a": 900.0}
+  (store / "train-a" / "run").mkdir()
+  (store / "train-a" / "run" / "environment.jsonl").write_text('{"cpu": "x"}\n')
+  assert queue.resumed_stages({"train-a", "dump-b"}, store) == []  # one start
+  (store / "train-a" / "run" / "environment.jsonl").write_text('{"cpu": "x"}\n' * 2)
+  assert queue.resumed_stages({"train-a", "dump-b"}, store) == ["train-a"]  # a stop, a resume
   # an entry that is not a sweep: the seconds of the files its ``timed`` glob finds
   monkeypatch.setattr(queue, "ROOT", tmp_path)
   monkeypatch.setattr(queue, "RUNS", type(queue.RUNS)("runs"))
@@ -338,9 +343,12 @@ def test_an_entry_records_what_its_parts_took_and_the_book_counts_a_shared_stage
     _publish(tmp_path, name, trials)
     prov = tmp_path / "results" / name / "provenance.json"
     prov.write_text(json.dumps({**json.loads(prov.read_text()), "stage_s": stage_s,
-                                "cost_s": sum(stage_s.values())}))
+                                "cost_s": sum(stage_s.values()), "resumed": ["train-a"]}))
   text = write.render(write.load_entries(tmp_path / "results"), bench_dir=tmp_path / "none")
-  assert "Its stages (1 train, 1 dump) took 0.3 h of stage time" in text
+  assert ("Its stages (1 train, 1 dump) took 0.3 h of stage time, some shared with other "
+          "entries (the cost section counts each once); 1 of them was stopped and resumed"
+          in text)
+  assert "counts only the run that finished it (1 here: the total is a lower bound)" in text
   section = text.split("## What the book cost")[1].split("## ")[0]
   rows = {r.split(" | ")[0].strip("| `"): r for r in section.splitlines() if r.startswith("| ")}
   assert rows["main_small"].startswith("| `main_small` | 1 train, 1 dump | 0.3 |")

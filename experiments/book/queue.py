@@ -305,11 +305,27 @@ def stage_seconds(keys, store: Path) -> dict[str, float | None]:
   return {k: json_seconds(store / k / "result.json") for k in sorted(keys)}
 
 
+def resumed_stages(keys, store: Path) -> list[str]:
+  """The stages of ``keys`` in ``store`` that a stop interrupted and a later run resumed (a
+  training logs its environment once per start, ``run/environment.jsonl``): their
+  ``result.json`` seconds are those of the run that finished them only."""
+  out = []
+  for k in sorted(keys):
+    try:
+      starts = sum(1 for line in (store / k / "run" / "environment.jsonl").open() if line.strip())
+    except OSError:
+      continue
+    if starts > 1:
+      out.append(k)
+  return out
+
+
 def entry_cost(e: Entry, commit: str, tree: Path | None) -> dict:
   """What a finished entry's parts took, whichever run of the queue computed them:
   ``cost_s`` (total seconds) and, for a sweep, ``stage_s`` (``{stage key: seconds}``, so that
-  the book counts a stage that several entries share once); for an entry with ``timed``, the
-  ``seconds`` of those files. Empty when neither applies."""
+  the book counts a stage that several entries share once) and ``resumed`` (the stages whose
+  seconds miss the part before a stop: the figure is a lower bound when any are listed); for
+  an entry with ``timed``, the ``seconds`` of those files. Empty when neither applies."""
   workdir, store = workdirs(commit, e)
   if e.timed:
     parts = [json_seconds(p) for p in sorted((ROOT / workdir).glob(e.timed))]
@@ -319,7 +335,8 @@ def entry_cost(e: Entry, commit: str, tree: Path | None) -> dict:
     return {}
   per = stage_seconds(listing, ROOT / store)
   return {"cost_s": round(sum(v for v in per.values() if v is not None), 1),
-          "stage_s": {k: None if v is None else round(v, 1) for k, v in per.items()}}
+          "stage_s": {k: None if v is None else round(v, 1) for k, v in per.items()},
+          "resumed": resumed_stages(listing, ROOT / store)}
 
 
 def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dict:

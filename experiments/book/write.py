@@ -247,8 +247,12 @@ def _cost_text(p: dict) -> str:
   if "cost_s" not in p:
     return ""
   if "stage_s" in p:
+    resumed = len(p.get("resumed", ()))
     return (f" Its stages ({_stage_counts(p['stage_s'])}) took {_hours(p['cost_s'])} h of "
-            "stage time, some shared with other entries (the cost section counts each once).")
+            "stage time, some shared with other entries (the cost section counts each once)"
+            + (f"; {resumed} of them {'was' if resumed == 1 else 'were'} stopped and resumed, and "
+               "count only the run that finished them, so the figure is a lower bound."
+               if resumed else "."))
   return f" Its {p.get('cost_parts', '?')} runs took {_hours(p['cost_s'])} h."
 
 
@@ -688,7 +692,7 @@ def section_method(b: Book) -> None:
 def section_cost(b: Book) -> None:
   """What the published entries cost: each stage counted once, by the first entry (queue
   order) that lists it; the runs of an entry that is not a sweep as they are."""
-  rows, seen, total = [], set(), 0.0
+  rows, seen, total, resumed = [], set(), 0.0, set()
   for qe in queue.ENTRIES:
     e = b.entries.get(qe.name)
     if e is None or "cost_s" not in e.provenance:
@@ -699,6 +703,7 @@ def section_cost(b: Book) -> None:
       seen.update(p["stage_s"])
       secs = sum(v for v in own.values() if v is not None)
       what = _stage_counts(own) or "none of its own"
+      resumed.update(k for k in p.get("resumed", ()) if k in own)
     else:
       secs, what = float(p["cost_s"]), f"{p.get('cost_parts', '?')} runs"
     total += secs
@@ -709,8 +714,10 @@ def section_cost(b: Book) -> None:
         "Seconds of each stage's own run (its `result.json`), summed per entry, a stage that "
         "several entries share counted once by the first of them in queue order: wall time on "
         "the machine each entry names, under the load of the engine its command names "
-        "(`local:2`: two stages side by side). `python -m experiments.book plan` estimates what "
-        "is still to run.", "")
+        "(`local:2`: two stages side by side). A stage that a stop interrupted and a later "
+        "run resumed counts only the run that finished it"
+        + (f" ({len(resumed)} here: the total is a lower bound)" if resumed else "")
+        + ". `python -m experiments.book plan` estimates what is still to run.", "")
   b.table(["entry", "stages (its own)", "stage hours", "commit"],
           rows + [["total", "", _hours(total), ""]])
 
