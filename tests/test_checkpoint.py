@@ -383,6 +383,39 @@ def test_sigkill_during_a_save_keeps_the_previous_checkpoint(tmp_path):
     assert ckpt.restore_latest_intact(abstract)[0] == 2
 
 
+def test_asyncio_reports_of_orbax_tasks_are_dropped_and_others_kept():
+  """A restore that fails on several arrays leaves the later failures in Orbax's tasks, and
+  asyncio logs each ("Task exception was never retrieved", with a traceback) when the task
+  is collected, at no fixed time: those records go, any other task's stay."""
+
+  def raised_in(filename):
+    namespace = {}
+    exec(compile("def fail():\n  raise ValueError('OUT_OF_RANGE: byte range')\n", filename,
+                 "exec"), namespace)
+    try:
+      namespace["fail"]()
+    except ValueError as e:
+      return e
+
+  ckpt_lib.install_noise_filters()
+  seen = []
+
+  class Keep(logging.Handler):
+    def emit(self, record):
+      seen.append(record.exc_info[1])
+
+  logger, handler = logging.getLogger("asyncio"), Keep()
+  logger.addHandler(handler)
+  try:
+    ours = raised_in(os.path.join(os.sep, "site-packages", "orbax", "checkpoint", "x.py"))
+    theirs = raised_in(os.path.join(os.sep, "somewhere", "user_code.py"))
+    for e in (ours, theirs):
+      logger.error("Task exception was never retrieved", exc_info=(type(e), e, e.__traceback__))
+  finally:
+    logger.removeHandler(handler)
+  assert seen == [theirs]
+
+
 def test_damaged_restore_shows_no_orbax_noise(tmp_path):
   """Orbax's own failure path (a checkpoint without digests, as older runs wrote them):
   the user sees the fallback line and the one-line refusal, nothing else."""

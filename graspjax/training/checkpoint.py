@@ -26,9 +26,10 @@ Damage. A checkpoint whose folder is empty, whose pytree metadata is missing, or
 array files are missing, truncated or corrupted is refused with :class:`CheckpointError`,
 one line naming the run, the step, the file and what to do;
 :meth:`Checkpointer.restore_latest_intact` falls back to the newest intact checkpoint and
-logs one line per damaged one it skipped. Orbax's log records, its Python warnings and
-the ``RuntimeError: Event loop is closed`` / "Exception ignored in <coroutine ...>"
-reports of the asyncio loops it abandons on an error are kept from the user (every
+logs one line per damaged one it skipped. Orbax's log records, its Python warnings, asyncio's
+"Task exception was never retrieved" records of its tasks and the ``RuntimeError: Event
+loop is closed`` / "Exception ignored in <coroutine ...>" reports of the asyncio loops it
+abandons on an error are kept from the user (every
 failure still surfaces, as the exception this module raises); set
 ``GRASPJAX_CHECKPOINT_DEBUG=1`` to see them.
 """
@@ -115,6 +116,21 @@ class _OrbaxRecords(logging.Filter):
     return not _from_orbax(record.pathname)
 
 
+class _OrbaxTaskRecords(logging.Filter):
+  """Drops asyncio's "Task exception was never retrieved" records of Orbax's tasks: when one
+  array of a restore fails, Orbax raises the first failure and leaves the others' in their
+  tasks, which asyncio logs, with a traceback each, whenever they are collected."""
+
+  def filter(self, record: logging.LogRecord) -> bool:
+    exc = record.exc_info[1] if record.exc_info else None
+    tb = getattr(exc, "__traceback__", None)
+    while tb is not None:
+      if _from_orbax(tb.tb_frame.f_code.co_filename):
+        return False
+      tb = tb.tb_next
+    return True
+
+
 def _abandoned_loop_report(unraisable) -> bool:
   """True for the reports asyncio and tensorstore print when Orbax abandons a loop on an
   error: ``RuntimeError: Event loop is closed`` and exceptions left in its coroutines."""
@@ -136,6 +152,9 @@ def install_noise_filters() -> None:
   if not any(isinstance(f, _OrbaxRecords) for f in absl.filters):
     absl.addFilter(_OrbaxRecords())
     warnings.filterwarnings("ignore", module=r"orbax(\.|$)")
+  tasks = logging.getLogger("asyncio")
+  if not any(isinstance(f, _OrbaxTaskRecords) for f in tasks.filters):
+    tasks.addFilter(_OrbaxTaskRecords())
   previous = sys.unraisablehook
   if getattr(previous, "_graspjax_filter", False):
     return
