@@ -4,10 +4,10 @@ Every table of experiments/RESULTS.md comes from a study run by this queue: each
 command run in the repository root (a ``graspjax sweep`` of a study config, mostly) whose
 outputs are copied into ``experiments/results/<name>/`` beside a ``provenance.json``: the
 commit it ran at, the command, the machine, the wall and CPU seconds of the run that finished
-it, and what its parts took whichever run computed them (each stage's seconds in the store). All entries of one commit
-share one stage store (``runs/book/<commit>/stages``), so a model trained for the main table
-serves the cross-camera and noise tables, and nothing computed at another commit is reused:
-every table of a commit is computed from scratch at that commit.
+it, and what its parts took whichever run computed them (each stage's seconds in the store).
+All entries of one commit share one stage store (``runs/book/<commit>/stages``), so a model
+trained for the main table serves the cross-camera and noise tables, and nothing computed at
+another commit is reused: every table of a commit is computed from scratch at that commit.
 
   python -m experiments.book status          # which entries are done at HEAD
   python -m experiments.book queue           # run what is missing, in order (resumable)
