@@ -354,6 +354,12 @@ def test_an_entry_records_what_its_parts_took_and_the_book_counts_a_shared_stage
   assert rows["main_small"].startswith("| `main_small` | 1 train, 1 dump | 0.3 |")
   assert rows["cross_small"].startswith("| `cross_small` | 1 dump | 0.0 |")  # train-a: main's
   assert rows["total"].startswith("| total |  | 0.3 |")
+  robot = tmp_path / "results" / "robot_small"  # an older provenance: no stage times
+  robot.mkdir()
+  (robot / "results.json").write_text(json.dumps({"study": "robot_small", "pooled": []}))
+  (robot / "provenance.json").write_text(json.dumps({"commit": "b" * 40, "command": "c"}))
+  text = write.render(write.load_entries(tmp_path / "results"), bench_dir=tmp_path / "none")
+  assert "Left out, published before stage times were recorded: `robot_small`." in text
 
 
 def test_a_default_study_run_with_other_stage_versions_says_to_rerun_it(tmp_path):

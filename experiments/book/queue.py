@@ -356,7 +356,11 @@ def run_entry(e: Entry, commit: str, log=print, tree: Path | None = None) -> dic
       raise RuntimeError(f"{e.name}: the command exited with {proc.returncode}; rerun the queue "
                          f"to resume it (finished stages are kept in {workdir.parent / 'stages'})")
   after = resource.getrusage(resource.RUSAGE_CHILDREN)
-  cost = entry_cost(e, commit, tree)
+  try:
+    cost = entry_cost(e, commit, tree)
+  except RuntimeError as err:  # the results stand without their stage times
+    log(f"[book] {e.name}: published without its stage times ({err})")
+    cost = {}
   record = {
     "name": e.name, "claim": e.claim, "commit": commit,
     "command": " && ".join(" ".join(_fill(a, f"runs/book/{commit[:12]}/{e.name}",

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.book import paper, queue
+from experiments.book import paper, plan, queue
 from experiments.configs import study_ablation_fas, study_common as common, study_occlusion
 from graspjax.avn.labels import LabelConfig
 from graspjax.io import atomic_write_bytes
@@ -235,8 +235,8 @@ def _stage_counts(stage_s: dict) -> str:
   """``"24 train, 84 dump"``: the stages of ``{stage key: seconds}`` by kind, in pipeline order."""
   counts: dict[str, int] = {}
   for key in stage_s:
-    counts[key.rsplit("-", 1)[0]] = counts.get(key.rsplit("-", 1)[0], 0) + 1
-  order = {c.kind: i for i, c in enumerate(stages.STAGE_KINDS)}
+    counts[plan.kind(key)] = counts.get(plan.kind(key), 0) + 1
+  order = {k: i for i, k in enumerate(plan.KINDS)}
   return ", ".join(f"{counts[k]} {k}"
                    for k in sorted(counts, key=lambda k: (order.get(k, len(order)), k)))
 
@@ -692,10 +692,13 @@ def section_method(b: Book) -> None:
 def section_cost(b: Book) -> None:
   """What the published entries cost: each stage counted once, by the first entry (queue
   order) that lists it; the runs of an entry that is not a sweep as they are."""
-  rows, seen, total, resumed = [], set(), 0.0, set()
+  rows, seen, total, resumed, untimed = [], set(), 0.0, set(), []
   for qe in queue.ENTRIES:
     e = b.entries.get(qe.name)
-    if e is None or "cost_s" not in e.provenance:
+    if e is None:
+      continue
+    if "cost_s" not in e.provenance:
+      untimed.append(f"`{qe.name}`")
       continue
     p = e.provenance
     if "stage_s" in p:
@@ -717,7 +720,9 @@ def section_cost(b: Book) -> None:
         "(`local:2`: two stages side by side). A stage that a stop interrupted and a later "
         "run resumed counts only the run that finished it"
         + (f" ({len(resumed)} here: the total is a lower bound)" if resumed else "")
-        + ". `python -m experiments.book plan` estimates what is still to run.", "")
+        + ". `python -m experiments.book plan` estimates what is still to run."
+        + (f" Left out, published before stage times were recorded: {', '.join(untimed)}."
+           if untimed else ""), "")
   b.table(["entry", "stages (its own)", "stage hours", "commit"],
           rows + [["total", "", _hours(total), ""]])
 
