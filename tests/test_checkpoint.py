@@ -3,6 +3,7 @@ fallback to the newest intact one, partial restores, epath paths, SIGKILL, a ful
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import shutil
@@ -10,6 +11,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -414,6 +416,28 @@ def test_asyncio_reports_of_orbax_tasks_are_dropped_and_others_kept():
   finally:
     logger.removeHandler(handler)
   assert seen == [theirs]
+
+
+def test_unawaited_orbax_coroutines_are_not_reported_and_others_are():
+  """A failed restore abandons Orbax's loop with coroutines it never ran; Python warns
+  "coroutine ... was never awaited" when each is collected, at no fixed time and from
+  whatever code runs then: those warnings go, any other coroutine's stay."""
+  from orbax.checkpoint._src.metadata import array_metadata_store
+  from orbax.checkpoint._src.serialization import serialization
+
+  async def user_task():
+    pass
+
+  with warnings.catch_warnings(record=True) as caught:
+    ckpt_lib.install_noise_filters()
+    coroutines = [serialization._read_array_index_and_device_put(
+        None, None, None, global_shape=None, new_shard_shape=None, dtype=None,
+        byte_limiter=None, strict=True, dll=None, memory_kind=None),
+                  array_metadata_store.Store()._get_array_metadatas(None), user_task()]
+    del coroutines
+    gc.collect()
+  messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+  assert messages == [f"coroutine '{user_task.__qualname__}' was never awaited"]
 
 
 def test_damaged_restore_shows_no_orbax_noise(tmp_path):

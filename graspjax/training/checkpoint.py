@@ -37,6 +37,7 @@ failure still surfaces, as the exception this module raises); set
 from __future__ import annotations
 
 import errno
+import inspect
 import json
 import logging
 import os
@@ -131,6 +132,42 @@ class _OrbaxTaskRecords(logging.Filter):
     return True
 
 
+class _OrbaxCoroutine:
+  """Matches the message of Python's "coroutine 'NAME' was never awaited" warning when NAME
+  names a coroutine function of a loaded Orbax or TensorStore module: the coroutines a failed
+  restore leaves unscheduled in its abandoned loop are collected at no fixed time, and the
+  warning's location is whatever code ran then. Used as a warnings-filter message pattern
+  (the filter calls its ``match``)."""
+
+  _MESSAGE = re.compile(r"coroutine '([\w.<>]+)' was never awaited")
+
+  def __init__(self):
+    self._seen: dict[str, bool] = {}
+
+  def match(self, text: str) -> bool:
+    found = self._MESSAGE.match(text)
+    if found is None:
+      return False
+    name = found.group(1)
+    if name not in self._seen:
+      self._seen[name] = any(_defines_coroutine(module, name)
+                             for key, module in list(sys.modules.items())
+                             if key.split(".")[0] in ("orbax", "tensorstore"))
+    return self._seen[name]
+
+
+def _defines_coroutine(module, qualname: str) -> bool:
+  """Whether ``module.<qualname>`` is a coroutine function written in Orbax or TensorStore."""
+  target = module
+  for part in qualname.split("."):
+    target = getattr(target, part, None)
+    if target is None:
+      return False
+  code = getattr(target, "__code__", None)
+  return (code is not None and bool(code.co_flags & inspect.CO_COROUTINE)
+          and _from_orbax(code.co_filename))
+
+
 def _abandoned_loop_report(unraisable) -> bool:
   """True for the reports asyncio and tensorstore print when Orbax abandons a loop on an
   error: ``RuntimeError: Event loop is closed`` and exceptions left in its coroutines."""
@@ -144,14 +181,19 @@ def _abandoned_loop_report(unraisable) -> bool:
 def install_noise_filters() -> None:
   """Keep Orbax's log records, warnings and abandoned-loop reports from the user (a no-op
   with ``GRASPJAX_CHECKPOINT_DEBUG=1``). Idempotent, and called by every save and restore,
-  since a test runner may swap ``sys.unraisablehook`` between calls. Everything else
-  passes through to the hooks and handlers that were there before."""
+  since a test runner may swap ``sys.unraisablehook`` or the warnings filters between calls.
+  Everything else passes through to the hooks and handlers that were there before."""
   if _debug():
     return
   absl = logging.getLogger("absl")
   if not any(isinstance(f, _OrbaxRecords) for f in absl.filters):
     absl.addFilter(_OrbaxRecords())
+  if not any(isinstance(f[1], _OrbaxCoroutine) for f in warnings.filters):
     warnings.filterwarnings("ignore", module=r"orbax(\.|$)")
+    # filterwarnings compiles its message; the filter itself calls any pattern's `match`.
+    warnings.filterwarnings("ignore", message="coroutine ", category=RuntimeWarning)
+    action, _, *rest = warnings.filters[0]
+    warnings.filters[0] = (action, _OrbaxCoroutine(), *rest)
   tasks = logging.getLogger("asyncio")
   if not any(isinstance(f, _OrbaxTaskRecords) for f in tasks.filters):
     tasks.addFilter(_OrbaxTaskRecords())
