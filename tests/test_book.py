@@ -359,7 +359,7 @@ def test_an_entry_records_what_its_parts_took_and_the_book_counts_a_shared_stage
   (robot / "results.json").write_text(json.dumps({"study": "robot_small", "pooled": []}))
   (robot / "provenance.json").write_text(json.dumps({"commit": "b" * 40, "command": "c"}))
   text = write.render(write.load_entries(tmp_path / "results"), bench_dir=tmp_path / "none")
-  assert "Left out, published before stage times were recorded: `robot_small`." in text
+  assert "Left out, published without stage times: `robot_small`." in text
 
 
 def test_a_default_study_run_with_other_stage_versions_says_to_rerun_it(tmp_path):

@@ -721,7 +721,7 @@ def section_cost(b: Book) -> None:
         "run resumed counts only the run that finished it"
         + (f" ({len(resumed)} here: the total is a lower bound)" if resumed else "")
         + ". `python -m experiments.book plan` estimates what is still to run."
-        + (f" Left out, published before stage times were recorded: {', '.join(untimed)}."
+        + (f" Left out, published without stage times: {', '.join(untimed)}."
            if untimed else ""), "")
   b.table(["entry", "stages (its own)", "stage hours", "commit"],
           rows + [["total", "", _hours(total), ""]])

@@ -106,8 +106,11 @@ def _debug() -> bool:
   return os.environ.get("GRASPJAX_CHECKPOINT_DEBUG", "") not in ("", "0")
 
 
+_QUIETED = ("orbax", "tensorstore")  # the packages whose reports are kept from the user
+
+
 def _from_orbax(filename: str) -> bool:
-  return any(f"{os.sep}{name}{os.sep}" in filename for name in ("orbax", "tensorstore"))
+  return any(f"{os.sep}{name}{os.sep}" in filename for name in _QUIETED)
 
 
 class _OrbaxRecords(logging.Filter):
@@ -152,7 +155,7 @@ class _OrbaxCoroutine:
     if name not in self._seen:
       self._seen[name] = any(_defines_coroutine(module, name)
                              for key, module in list(sys.modules.items())
-                             if key.split(".")[0] in ("orbax", "tensorstore"))
+                             if key.split(".")[0] in _QUIETED)
     return self._seen[name]
 
 
