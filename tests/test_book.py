@@ -308,6 +308,27 @@ def test_the_plan_counts_a_shared_stage_once_and_times_stages_by_their_kind(tmp_
   assert "one" in text and "1 train, 2 dump: 0.2 h" in text and "?" in text
 
 
+def test_status_shows_the_stores_finished_stages_and_where_each_unfinished_training_is(fake_book):
+  commit = queue.git("rev-parse", "HEAD")
+  _, store = queue.workdirs(commit, queue.ENTRIES[0])
+  assert queue.store_lines(store) == [f"store {store}: empty"]
+  for key in ("tables-a1", "train-b2", "train-c3"):
+    (store / key).mkdir(parents=True)
+    (store / key / "result.json").write_text(json.dumps({"seconds": 1.0}))
+  running = store / "train-d4"
+  (running / "run").mkdir(parents=True)
+  (running / "spec.json").write_text(json.dumps({"config": {"train": {"steps": 1500}}}))
+  (running / "run" / "metrics.jsonl").write_text(
+    json.dumps({"kind": "train", "step": 20}) + "\n" + json.dumps({"kind": "eval", "step": 40})
+    + "\n" + '{"kind": "train", "st')  # the line the trainer is writing
+  (store / "train-e5").mkdir()  # started, nothing logged yet
+  (store / "dump-f6").mkdir()
+  lines = queue.store_lines(store)
+  assert lines[0] == f"store {store}: finished tables 1, train 2; unfinished 3"
+  assert lines[1:] == ["    dump-f6", "    train-d4  (step 40 of 1500)", "    train-e5"]
+  assert queue.status_lines(commit)[-4:] == lines
+
+
 def test_an_entry_records_what_its_parts_took_and_the_book_counts_a_shared_stage_once(
     tmp_path, monkeypatch):
   """The provenance's cost is the store's stage seconds (not the last run's wall time, which

@@ -25,8 +25,7 @@ from graspjax.sweep import stages as stages_lib
 KINDS = tuple(cls.kind for cls in stages_lib.STAGE_KINDS)
 
 
-def kind(key: str) -> str:
-  return key.rsplit("-", 1)[0]
+kind = queue.stage_kind
 
 
 def median_seconds(stages: Path) -> dict[str, float]:

@@ -9,7 +9,8 @@ All entries of one commit share one stage store (``runs/book/<commit>/stages``),
 trained for the main table serves the cross-camera and noise tables, and nothing computed at
 another commit is reused: every table of a commit is computed from scratch at that commit.
 
-  python -m experiments.book status          # which entries are done at HEAD
+  python -m experiments.book status          # which entries are done at HEAD, and what
+                                             # its stage store holds (finished, running)
   python -m experiments.book queue           # run what is missing, in order (resumable)
   python -m experiments.book queue --only main_small --engine local:2
   python -m experiments.book queue --commit REV   # the entries of a pinned commit, in a
@@ -405,6 +406,55 @@ def run_queue(only=(), allow_dirty: bool = False, engine: str = "", log=print,
   return 0
 
 
+def stage_kind(key: str) -> str:
+  """The kind of the stage ``key`` (``train-3b20d8d44543`` -> ``train``)."""
+  return key.rsplit("-", 1)[0]
+
+
+def _training_progress(stage_dir: Path) -> str:
+  """``step S of N`` for a training stage: the last step its metrics log and the steps its
+  spec asks for (what is known of them; empty when it has logged nothing)."""
+  step = None
+  try:
+    for line in (stage_dir / "run" / "metrics.jsonl").open():
+      try:
+        record = json.loads(line)
+      except json.JSONDecodeError:  # the line a running trainer is writing
+        continue
+      if isinstance(record, dict) and isinstance(record.get("step"), int):
+        step = record["step"]
+  except OSError:
+    pass
+  try:
+    total = json.loads((stage_dir / "spec.json").read_text())["config"]["train"]["steps"]
+  except (OSError, json.JSONDecodeError, KeyError, TypeError):
+    total = None
+  if step is None:
+    return ""
+  return f"step {step}" + (f" of {total}" if isinstance(total, int) else "")
+
+
+def store_lines(store: Path) -> list[str]:
+  """What a stage store holds: its finished stages by kind, and each unfinished one (running,
+  or stopped and to be resumed), a training with the last step it logged."""
+  try:
+    name = store.relative_to(ROOT)
+  except ValueError:
+    name = store
+  if not store.is_dir():
+    return [f"store {name}: empty"]
+  finished: dict[str, int] = {}
+  unfinished = []
+  for d in sorted(p for p in store.iterdir() if p.is_dir()):
+    if (d / "result.json").is_file():
+      finished[stage_kind(d.name)] = finished.get(stage_kind(d.name), 0) + 1
+    else:
+      progress = _training_progress(d) if stage_kind(d.name) == "train" else ""
+      unfinished.append(f"    {d.name}{f'  ({progress})' if progress else ''}")
+  counts = ", ".join(f"{k} {n}" for k, n in sorted(finished.items())) or "none"
+  return [f"store {name}: finished {counts}; unfinished {len(unfinished)}", *unfinished]
+
+
 def status_lines(commit: str | None = None) -> list[str]:
   head = head_commit()
   commit = commit or head
@@ -418,4 +468,7 @@ def status_lines(commit: str | None = None) -> list[str]:
       extra = f"  commit {prov.get('commit', '?')[:12]}, {prov.get('wall_s', 0):.0f} s wall, " \
               f"{prov.get('cpu_s', 0):.0f} CPU-s"
     lines.append(f"  {s:<8} {e.name:<30}{extra}")
+  _, store = workdirs(commit, ENTRIES[0])
+  if (ROOT / store).is_dir():
+    lines += store_lines(ROOT / store)
   return lines
